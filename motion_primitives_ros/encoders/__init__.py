@@ -1,0 +1,43 @@
+"""The encoder registry: ``make_encoder`` by name and ``model_from_dict`` back from JSON."""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+from .base import MODEL_FORMAT, MODEL_FORMAT_VERSION, DemoSummary, Encoder, EncoderError, Model
+from .dmp import DMPEncoder, DMPModel
+from .ocp import OCPEncoder, OCPModel
+
+#: name → (encoder class, model class). Other frameworks register here as they land.
+ENCODERS: dict[str, tuple[type[Encoder], type[Model]]] = {
+    "dmp": (DMPEncoder, DMPModel),
+    "ocp": (OCPEncoder, OCPModel),
+}
+
+
+def make_encoder(name: str, num_kernels: int, **hyperparameters: Any) -> Encoder:
+    """An encoder of framework ``name`` with K = ``num_kernels`` (DESIGN §9)."""
+    if name not in ENCODERS:
+        raise EncoderError(f"encoder: {name!r} is unknown; valid: {sorted(ENCODERS)}")
+    return ENCODERS[name][0](num_kernels, **hyperparameters)
+
+
+def model_from_dict(data: Mapping[str, Any]) -> Model:
+    """Restore a model written by ``Model.to_dict`` exactly."""
+    if not isinstance(data, Mapping):
+        raise EncoderError(f"model: expected a mapping, got {type(data).__name__}")
+    if data.get("format") != MODEL_FORMAT:
+        raise EncoderError(f"format: expected {MODEL_FORMAT!r}, got {data.get('format')!r}")
+    if data.get("version") != MODEL_FORMAT_VERSION:
+        raise EncoderError(
+            f"version: {data.get('version')!r} is not supported; this release reads {MODEL_FORMAT_VERSION}"
+        )
+    for key in ("encoder", "num_kernels", "hyperparameters", "demonstrations", "state"):
+        if key not in data:
+            raise EncoderError(f"{key}: missing from the model")
+    encoder = make_encoder(data["encoder"], data["num_kernels"], **dict(data["hyperparameters"]))
+    model_class = ENCODERS[data["encoder"]][1]
+    return model_class._from_state(encoder, DemoSummary.from_state(data["demonstrations"]), data["state"])
+
+
+__all__ = ["ENCODERS", "Encoder", "EncoderError", "Model", "make_encoder", "model_from_dict"]

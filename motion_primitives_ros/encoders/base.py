@@ -1,0 +1,357 @@
+"""One interface for every framework (DESIGN §4 and §9).
+
+An :class:`Encoder` holds configuration only (number of kernels, hyperparameters);
+``fit(demos)`` returns a fitted :class:`Model`, in the spirit of scikit-learn's
+estimators. A model knows how to ``generate`` a trajectory for a start, a goal and a
+timing, how many free parameters it has (the paper's count, exactly), and how to turn
+itself into a JSON-safe dict and back without losing a bit.
+
+Timing rules of ``generate`` (DESIGN §9):
+
+- ``num_samples`` alone: that many samples at the demonstrations' sample period;
+- ``duration`` alone: that duration at the demonstrations' sample period;
+- both: ``num_samples`` evenly spaced over ``duration``;
+- neither: the model's typical (median) demonstration duration; with no start and no goal
+  either, the first training demonstration's own times (reconstruction).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, ClassVar, Mapping, Sequence
+
+import numpy as np
+
+from ..trajectory import Trajectory, TrajectoryError
+
+MODEL_FORMAT = "motion_primitives_ros.model"
+MODEL_FORMAT_VERSION = 1
+MAX_NUM_SAMPLES = 1_000_000
+MAX_DURATION_S = 3600.0
+
+
+class EncoderError(ValueError):
+    """Bad configuration or unusable data for an encoder; the message names the field."""
+
+
+# ---------------------------------------------------------------------- arrays in JSON
+def encode_array(array: np.ndarray) -> dict[str, Any]:
+    """A float array as a JSON-safe dict; Python floats round-trip float64 exactly."""
+    array = np.asarray(array, dtype=np.float64)
+    return {"shape": list(array.shape), "data": array.ravel().tolist()}
+
+
+def decode_array(value: Mapping[str, Any], name: str) -> np.ndarray:
+    try:
+        shape = tuple(int(n) for n in value["shape"])
+        array = np.asarray(value["data"], dtype=np.float64).reshape(shape)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise EncoderError(f"{name}: not an encoded array ({exc})") from None
+    if not np.all(np.isfinite(array)):
+        raise EncoderError(f"{name}: NaN or inf in a stored array")
+    return array
+
+
+# ---------------------------------------------------------------------- demonstrations
+def check_demos(demos: Sequence[Trajectory] | Trajectory, min_samples: int, reason: str) -> list[Trajectory]:
+    """Validate a demonstration set: non-empty, all trajectories, one dimension, long enough."""
+    if isinstance(demos, Trajectory):
+        demos = [demos]
+    demos = list(demos)
+    if not demos:
+        raise EncoderError("demos: at least one demonstration is needed")
+    for index, demo in enumerate(demos):
+        if not isinstance(demo, Trajectory):
+            raise EncoderError(f"demos[{index}]: expected a Trajectory, got {type(demo).__name__}")
+        if demo.dim != demos[0].dim:
+            raise EncoderError(
+                f"demos[{index}]: dimension {demo.dim} differs from demos[0]'s {demos[0].dim}"
+            )
+        try:
+            demo.require_samples(min_samples, reason)
+        except TrajectoryError as exc:
+            raise EncoderError(f"demos[{index}]: {exc}") from None
+    return demos
+
+
+@dataclass(frozen=True, eq=False)
+class DemoSummary:
+    """What every model keeps of its training demonstrations (not the data itself)."""
+
+    starts: np.ndarray  # (N, D)
+    goals: np.ndarray  # (N, D)
+    durations: np.ndarray  # (N,)
+    sample_period: float
+    first_times: np.ndarray  # (n0,) the first demonstration's own sample times
+
+    @classmethod
+    def of(cls, demos: Sequence[Trajectory]) -> "DemoSummary":
+        return cls(
+            starts=np.array([d.start for d in demos]),
+            goals=np.array([d.goal for d in demos]),
+            durations=np.array([d.duration for d in demos]),
+            sample_period=float(np.median(np.concatenate([np.diff(d.t) for d in demos]))),
+            first_times=np.array(demos[0].t),
+        )
+
+    @property
+    def count(self) -> int:
+        return int(self.starts.shape[0])
+
+    @property
+    def dim(self) -> int:
+        return int(self.starts.shape[1])
+
+    @property
+    def typical_duration(self) -> float:
+        return float(np.median(self.durations))
+
+    def to_state(self) -> dict[str, Any]:
+        return {
+            "starts": encode_array(self.starts),
+            "goals": encode_array(self.goals),
+            "durations": encode_array(self.durations),
+            "sample_period": self.sample_period,
+            "first_times": encode_array(self.first_times),
+        }
+
+    @classmethod
+    def from_state(cls, state: Mapping[str, Any]) -> "DemoSummary":
+        try:
+            summary = cls(
+                starts=decode_array(state["starts"], "demonstrations.starts"),
+                goals=decode_array(state["goals"], "demonstrations.goals"),
+                durations=decode_array(state["durations"], "demonstrations.durations"),
+                sample_period=float(state["sample_period"]),
+                first_times=decode_array(state["first_times"], "demonstrations.first_times"),
+            )
+        except KeyError as exc:
+            raise EncoderError(f"demonstrations: missing field {exc}") from None
+        if summary.starts.ndim != 2 or summary.goals.shape != summary.starts.shape:
+            raise EncoderError("demonstrations: starts and goals must both have shape (N, D)")
+        if not summary.sample_period > 0:
+            raise EncoderError("demonstrations.sample_period: must be positive")
+        return summary
+
+
+# ---------------------------------------------------------------------- hyperparameters
+@dataclass(frozen=True)
+class Hyperparameter:
+    """One hyperparameter: its default and a check returning an error text or None."""
+
+    default: Any
+    description: str
+    choices: tuple[Any, ...] | None = None
+    minimum: float | None = None
+    maximum: float | None = None
+
+    def validate(self, name: str, value: Any) -> Any:
+        if self.choices is not None:
+            if value not in self.choices:
+                raise EncoderError(f"{name}: {value!r} is not one of {list(self.choices)}")
+            return value
+        if isinstance(self.default, bool):
+            if not isinstance(value, (bool, np.bool_)):
+                raise EncoderError(f"{name}: expected true or false, got {value!r}")
+            return bool(value)
+        if value is None and self.default is None:
+            return None
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
+            raise EncoderError(f"{name}: expected a number, got {value!r}")
+        value = float(value)
+        if not np.isfinite(value):
+            raise EncoderError(f"{name}: must be finite, got {value!r}")
+        if self.minimum is not None and value < self.minimum:
+            raise EncoderError(f"{name}: {value!r} is below the minimum {self.minimum!r}")
+        if self.maximum is not None and value > self.maximum:
+            raise EncoderError(f"{name}: {value!r} is above the maximum {self.maximum!r}")
+        return value
+
+
+EXACT_BOUNDARIES = Hyperparameter(
+    False, "track the mean with the boundary-exact LQR so start and goal are met exactly"
+)
+
+
+# ---------------------------------------------------------------------- encoder
+class Encoder(ABC):
+    """Configuration of one framework; ``fit`` returns a fitted :class:`Model`."""
+
+    name: ClassVar[str]
+    hyperparameter_specs: ClassVar[Mapping[str, Hyperparameter]]
+    min_kernels: ClassVar[int] = 2
+    max_kernels: ClassVar[int] = 50
+
+    def __init__(self, num_kernels: int, **hyperparameters: Any) -> None:
+        if isinstance(num_kernels, (bool, np.bool_)) or not isinstance(num_kernels, (int, np.integer)):
+            raise EncoderError(f"num_kernels: expected an integer, got {num_kernels!r}")
+        if not self.min_kernels <= num_kernels <= self.max_kernels:
+            raise EncoderError(
+                f"num_kernels: {num_kernels} is out of range for {self.name}; "
+                f"valid: {self.min_kernels} to {self.max_kernels}"
+            )
+        specs = {**self.hyperparameter_specs, "exact_boundaries": EXACT_BOUNDARIES}
+        unknown = sorted(set(hyperparameters) - set(specs))
+        if unknown:
+            raise EncoderError(
+                f"{unknown[0]}: unknown hyperparameter for {self.name}; valid: {sorted(specs)}"
+            )
+        self.num_kernels = int(num_kernels)
+        self.hyperparameters = {
+            key: spec.validate(key, hyperparameters.get(key, spec.default))
+            for key, spec in specs.items()
+        }
+
+    def __repr__(self) -> str:
+        changed = {
+            k: v for k, v in self.hyperparameters.items()
+            if v != {**self.hyperparameter_specs, "exact_boundaries": EXACT_BOUNDARIES}[k].default
+        }
+        extra = "".join(f", {k}={v!r}" for k, v in changed.items())
+        return f"make_encoder({self.name!r}, {self.num_kernels}{extra})"
+
+    @property
+    def min_samples(self) -> int:
+        """Fewest samples per demonstration that determine K kernels."""
+        return self.num_kernels + 1
+
+    @abstractmethod
+    def fit(self, demos: Sequence[Trajectory]) -> "Model":
+        """Fit one model on all ``demos`` (one for reconstruction, several to generalize)."""
+
+    def fit_each(self, demos: Sequence[Trajectory]) -> list["Model"]:
+        """One single-demonstration model per demo; encoders vectorize this where it pays."""
+        return [self.fit([demo]) for demo in check_demos(demos, self.min_samples, self.name)]
+
+
+# ---------------------------------------------------------------------- model
+class Model(ABC):
+    """A fitted encoder: generation, parameter count and lossless persistence."""
+
+    #: True where start and goal are met by construction (exact_boundaries is a no-op).
+    boundary_exact: ClassVar[bool] = False
+
+    def __init__(self, encoder: Encoder, demos: DemoSummary) -> None:
+        self.encoder = encoder
+        self.demos = demos
+
+    @property
+    def name(self) -> str:
+        return self.encoder.name
+
+    @property
+    def num_kernels(self) -> int:
+        return self.encoder.num_kernels
+
+    @property
+    def hyperparameters(self) -> dict[str, Any]:
+        return dict(self.encoder.hyperparameters)
+
+    @property
+    def dim(self) -> int:
+        return self.demos.dim
+
+    @property
+    @abstractmethod
+    def num_parameters(self) -> int:
+        """Free parameters, counted as in the paper's table."""
+
+    # ------------------------------------------------------------------ generation
+    def generate(
+        self,
+        start: Sequence[float] | np.ndarray | None = None,
+        goal: Sequence[float] | np.ndarray | None = None,
+        *,
+        num_samples: int | None = None,
+        duration: float | None = None,
+    ) -> Trajectory:
+        """A trajectory from ``start`` to ``goal`` with the timing rules of the module doc."""
+        reconstruct = start is None and goal is None
+        start = self.demos.starts[0] if start is None else self._point("start", start)
+        goal = self.demos.goals[0] if goal is None else self._point("goal", goal)
+        t = self.sample_times(num_samples=num_samples, duration=duration, reconstruct=reconstruct)
+        result = self._generate(start, goal, t)
+        if isinstance(result, Trajectory):
+            trajectory = result
+        else:
+            trajectory = Trajectory(t, result)
+        if self.hyperparameters["exact_boundaries"] and not self.boundary_exact:
+            from .tracking import track_samples  # local: tracking imports nothing from here
+
+            trajectory = Trajectory(
+                trajectory.t,
+                track_samples(trajectory.t, trajectory.positions, start, goal),
+                trajectory.covariances,
+            )
+        return trajectory
+
+    def sample_times(
+        self, *, num_samples: int | None = None, duration: float | None = None, reconstruct: bool = False
+    ) -> np.ndarray:
+        period = self.demos.sample_period
+        if num_samples is not None:
+            if isinstance(num_samples, (bool, np.bool_)) or not isinstance(num_samples, (int, np.integer)):
+                raise EncoderError(f"num_samples: expected an integer, got {num_samples!r}")
+            if not 2 <= num_samples <= MAX_NUM_SAMPLES:
+                raise EncoderError(f"num_samples: {num_samples} is outside 2 to {MAX_NUM_SAMPLES}")
+        if duration is not None:
+            duration = float(duration)
+            if not (np.isfinite(duration) and 0.0 < duration <= MAX_DURATION_S):
+                raise EncoderError(
+                    f"duration: {duration!r} s is invalid; valid: above 0 and at most {MAX_DURATION_S:g} s"
+                )
+        if num_samples is not None and duration is not None:
+            return np.linspace(0.0, duration, int(num_samples))
+        if num_samples is not None:
+            return np.arange(int(num_samples)) * period
+        if duration is None and reconstruct:
+            return np.array(self.demos.first_times)
+        if duration is None:
+            duration = self.demos.typical_duration
+        count = int(round(duration / period)) + 1
+        if count > MAX_NUM_SAMPLES:
+            raise EncoderError(f"duration: {duration!r} s needs more than {MAX_NUM_SAMPLES} samples")
+        return np.linspace(0.0, duration, max(count, 2))
+
+    def _point(self, name: str, value: Sequence[float] | np.ndarray) -> np.ndarray:
+        try:
+            point = np.array(value, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            raise EncoderError(f"{name}: expected {self.dim} numbers, got {value!r}") from None
+        if point.shape != (self.dim,):
+            raise EncoderError(f"{name}: expected {self.dim} values, got {point.size}")
+        if not np.all(np.isfinite(point)):
+            raise EncoderError(f"{name}: NaN or inf in {point.tolist()}")
+        return point
+
+    @abstractmethod
+    def _generate(self, start: np.ndarray, goal: np.ndarray, t: np.ndarray) -> np.ndarray | Trajectory:
+        """Positions (len(t), D), or a Trajectory carrying covariances, for times ``t``."""
+
+    # ------------------------------------------------------------------ persistence
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "format": MODEL_FORMAT,
+            "version": MODEL_FORMAT_VERSION,
+            "encoder": self.name,
+            "num_kernels": self.num_kernels,
+            "hyperparameters": self.hyperparameters,
+            "demonstrations": self.demos.to_state(),
+            "state": self._state(),
+        }
+
+    @abstractmethod
+    def _state(self) -> dict[str, Any]:
+        """The fitted parameters, JSON-safe (see :func:`encode_array`)."""
+
+    @classmethod
+    @abstractmethod
+    def _from_state(cls, encoder: Encoder, demos: DemoSummary, state: Mapping[str, Any]) -> "Model":
+        """Inverse of :meth:`_state`."""
+
+    def __repr__(self) -> str:
+        return (
+            f"<{type(self).__name__} {self.name} K={self.num_kernels} D={self.dim} "
+            f"demos={self.demos.count} parameters={self.num_parameters}>"
+        )

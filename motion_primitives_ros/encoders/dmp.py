@@ -1,0 +1,194 @@
+"""Dynamic Movement Primitives, Kulvicius et al. 2012 variant without the joining sigmoid
+(paper §3.A; DESIGN §4.1).
+
+Per dimension, in normalized time s = t/τ with τ the movement's duration:
+
+    dz/ds = α_z (β_z (g − y) − z) + a·f(s),     dy/ds = z,     y(0) = y0, z(0) = 0,
+    f(s) = Σ_i w_i ψ_i(s) / Σ_i ψ_i(s),          ψ_i(s) = exp(−(s − c_i)² / (2σ²)),
+
+with K kernels at c_i = i/(K − 1) (equally spaced in time, no canonical system), width
+σ = κ/K (κ = 0.7 for K ≤ 10, 1.1 above; paper appendix), β_z = α_z/4 (critically
+damped) and α_z = 25. The amplitude ``a = g − y0`` scales the forcing term, which is what
+makes a changed goal scale the movement (the paper's put-on-top example); where
+``|g − y0|`` is below ``scale_threshold`` the dimension is left unscaled (a = 1), since
+dividing by a near-zero displacement turns noise into huge weights that average badly
+(pydmps #5, movement_primitives #68).
+
+The system is linear and time-invariant in s, so a trajectory is affine in the weights:
+
+    y(s) = g + (y0 − g) h(s) + a Φ(s) w,
+
+with h the free response from e = y − g = 1 and Φ_i the response to the normalized kernel
+i. Both are integrated once per (K, κ, α_z, β_z) exactly for piecewise-linear input
+(first-order hold) on a fine grid and evaluated by cubic Hermite interpolation, which
+makes a fit one small linear solve for all demonstrations and dimensions at once.
+
+Learning (``learning``):
+
+- ``delta`` (default, paper): the fixed point of the δ rule, which corrects each weight
+  by the position error at its kernel centre until the trajectory passes through the
+  demonstration there. At c_0 = 0 the error is zero whatever the weights, so the rule
+  never moves w_0 from its initial value; we initialize it so the movement starts with
+  zero acceleration (``a f(0) = −α_z β_z (g − y0)``), as human movements do. The centre
+  c_{K−1} = 1 is the goal: the reconstruction is exact at the start, at every interior
+  centre and at the goal, reached at the demonstration's duration.
+- ``lstsq``: least squares over all samples, under the same zero-acceleration start and an
+  exact goal at s = 1 — the improvement the paper's discussion asks for.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Any, ClassVar, Mapping, Sequence
+
+import numpy as np
+from scipy import signal
+
+from ..trajectory import Trajectory
+from .averaging import AveragingModel
+from .base import DemoSummary, Encoder, Hyperparameter, check_demos
+from .batch import DemoBatch, solve_batched_least_squares
+
+#: Grid intervals for the unit responses: divisible by K − 1 for every K up to 11.
+RESPONSE_GRID = 2520
+
+
+def default_kappa(num_kernels: int) -> float:
+    """The paper's tuned kernel width factor (appendix, DMP)."""
+    return 0.7 if num_kernels <= 10 else 1.1
+
+
+def kernel_centres(num_kernels: int) -> np.ndarray:
+    return np.linspace(0.0, 1.0, num_kernels)
+
+
+def normalized_kernels(phase: np.ndarray, num_kernels: int, kappa: float) -> np.ndarray:
+    """ψ_i(s) / Σ_j ψ_j(s), shape phase.shape + (K,)."""
+    sigma = kappa / num_kernels
+    activations = np.exp(-((phase[..., None] - kernel_centres(num_kernels)) ** 2) / (2.0 * sigma**2))
+    return activations / activations.sum(axis=-1, keepdims=True)
+
+
+@lru_cache(maxsize=128)
+def unit_responses(num_kernels: int, kappa: float, alpha: float, beta: float) -> tuple[np.ndarray, ...]:
+    """On the grid s_j = j / RESPONSE_GRID: free response h, its slope, kernel responses Φ
+    (grid, K) and their slopes. Exact for inputs linear between grid points."""
+    grid = np.linspace(0.0, 1.0, RESPONSE_GRID + 1)
+    blocks = num_kernels + 1  # one second-order block per kernel, one for the free response
+    block_a = np.array([[0.0, 1.0], [-alpha * beta, -alpha]])
+    a = np.kron(np.eye(blocks), block_a)
+    b = np.zeros((2 * blocks, num_kernels))
+    b[2 * np.arange(num_kernels) + 1, np.arange(num_kernels)] = 1.0
+    initial = np.zeros(2 * blocks)
+    initial[-2] = 1.0  # free response: e(0) = 1, z(0) = 0
+    inputs = normalized_kernels(grid, num_kernels, kappa)
+    _, _, states = signal.lsim((a, b, np.eye(2 * blocks), np.zeros((2 * blocks, num_kernels))),
+                               inputs, grid, X0=initial, interp=True)
+    values, slopes = states[:, 0::2], states[:, 1::2]
+    result = (values[:, -1], slopes[:, -1], values[:, :-1], slopes[:, :-1])
+    for array in result:
+        array.setflags(write=False)
+    return result
+
+
+def hermite(values: np.ndarray, slopes: np.ndarray, phase: np.ndarray) -> np.ndarray:
+    """Cubic Hermite interpolation of grid data (grid, ...) at ``phase`` → phase.shape + (...)."""
+    position = np.clip(phase, 0.0, 1.0) * RESPONSE_GRID
+    left = np.minimum(position.astype(np.int64), RESPONSE_GRID - 1)
+    u = (position - left).reshape(position.shape + (1,) * (values.ndim - 1))
+    step = 1.0 / RESPONSE_GRID
+    h00 = (1 + 2 * u) * (1 - u) ** 2
+    h10 = u * (1 - u) ** 2
+    h01 = u**2 * (3 - 2 * u)
+    h11 = u**2 * (u - 1)
+    return (h00 * values[left] + h10 * step * slopes[left]
+            + h01 * values[left + 1] + h11 * step * slopes[left + 1])
+
+
+class DMPEncoder(Encoder):
+    name = "dmp"
+    hyperparameter_specs: ClassVar[Mapping[str, Hyperparameter]] = {
+        "kappa": Hyperparameter(None, "kernel width factor, σ = κ/K (None: 0.7 for K ≤ 10, else 1.1)",
+                                minimum=0.05, maximum=5.0),
+        "alpha_z": Hyperparameter(25.0, "attractor gain α_z", minimum=1e-3, maximum=1e4),
+        "beta_z": Hyperparameter(None, "attractor gain β_z (None: α_z/4, critically damped)",
+                                 minimum=1e-4, maximum=1e4),
+        "learning": Hyperparameter("delta", "weight learning rule", choices=("delta", "lstsq")),
+        "scale_threshold": Hyperparameter(0.01, "|g − y0| below which a dimension is not scaled",
+                                          minimum=0.0),
+        **AveragingModel.generalization_specs,
+    }
+
+    @property
+    def kappa(self) -> float:
+        value = self.hyperparameters["kappa"]
+        return default_kappa(self.num_kernels) if value is None else float(value)
+
+    @property
+    def gains(self) -> tuple[float, float]:
+        alpha = float(self.hyperparameters["alpha_z"])
+        beta = self.hyperparameters["beta_z"]
+        return alpha, alpha / 4.0 if beta is None else float(beta)
+
+    def responses(self) -> tuple[np.ndarray, ...]:
+        return unit_responses(self.num_kernels, self.kappa, *self.gains)
+
+    def fit(self, demos: Sequence[Trajectory]) -> "DMPModel":
+        demos = check_demos(demos, self.min_samples, self.name)
+        return DMPModel(self, DemoSummary.of(demos), self._raw_weights(DemoBatch.of(demos)))
+
+    def fit_each(self, demos: Sequence[Trajectory]) -> list["DMPModel"]:
+        demos = check_demos(demos, self.min_samples, self.name)
+        weights = self._raw_weights(DemoBatch.of(demos))
+        return [DMPModel(self, DemoSummary.of([d]), w[None]) for d, w in zip(demos, weights)]
+
+    def _raw_weights(self, batch: DemoBatch) -> np.ndarray:
+        """Forcing weights (B, K, D) multiplied by their amplitude, so a·f = Ψ̃ @ stored."""
+        alpha, beta = self.gains
+        free, free_slope, kernels, kernel_slopes = self.responses()
+        starts, goals = batch.starts, batch.goals
+        initial_row = normalized_kernels(np.zeros(1), self.num_kernels, self.kappa)  # (1, K)
+        initial_value = (-alpha * beta * (goals - starts))[:, None, :]  # (B, 1, D)
+        if self.hyperparameters["learning"] == "delta":
+            centres = kernel_centres(self.num_kernels)[1:]
+            observed = batch.at_phase(centres)  # (B, K-1, D)
+            attractor = goals[:, None, :] + (starts - goals)[:, None, :] * hermite(free, free_slope, centres)[None, :, None]
+            system = np.vstack([initial_row, hermite(kernels, kernel_slopes, centres)])  # (K, K)
+            rhs = np.concatenate([initial_value, observed - attractor], axis=1)  # (B, K, D)
+            # One shared K×K system; all demos and dimensions are right-hand sides.
+            count, size, dim = rhs.shape
+            flat = rhs.transpose(1, 0, 2).reshape(size, count * dim)
+            return np.linalg.solve(system, flat).reshape(size, count, dim).transpose(1, 0, 2)
+        design = hermite(kernels, kernel_slopes, batch.phase)  # (B, N, K)
+        attractor = goals[:, None, :] + (starts - goals)[:, None, :] * hermite(free, free_slope, batch.phase)[..., None]
+        goal_row = hermite(kernels, kernel_slopes, np.ones(1))  # (1, K)
+        goal_value = (-(starts - goals) * hermite(free, free_slope, np.ones(1)))[:, None, :]
+        return solve_batched_least_squares(
+            design, batch.positions - attractor, batch.mask,
+            np.vstack([initial_row, goal_row]), np.concatenate([initial_value, goal_value], axis=1),
+        )
+
+
+class DMPModel(AveragingModel):
+    """Per-demo weights stored multiplied by their fit amplitude (``a·w``)."""
+
+    boundary_exact = True  # start exact; goal within h(1) ≈ 5e-5 of |g − y0| (α_z = 25)
+
+    encoder: DMPEncoder
+
+    def _scaled_dimensions(self) -> np.ndarray:
+        """Dimensions scaled by g − y0: those scaled in every training demonstration."""
+        displacements = self.demos.goals - self.demos.starts
+        return np.all(np.abs(displacements) >= self.hyperparameters["scale_threshold"], axis=0)
+
+    def _shape_parameters(self, alpha: np.ndarray) -> np.ndarray:
+        scaled = self._scaled_dimensions()
+        amplitude = np.where(scaled, self.demos.goals - self.demos.starts, 1.0)  # (N, D)
+        return self.parameters / amplitude[:, None, :]
+
+    def _generate_from(self, weights: np.ndarray, start: np.ndarray, goal: np.ndarray, t: np.ndarray) -> np.ndarray:
+        free, free_slope, kernels, kernel_slopes = self.encoder.responses()
+        phase = (t - t[0]) / (t[-1] - t[0])
+        amplitude = np.where(self._scaled_dimensions(), goal - start, 1.0)
+        forcing = hermite(kernels, kernel_slopes, phase) @ weights  # (N, D)
+        return goal + np.outer(hermite(free, free_slope, phase), start - goal) + amplitude * forcing

@@ -1,0 +1,146 @@
+"""Boundary-exact LQR tracking in closed form (DESIGN §4.2 and §4.6; Herzog et al. 2017).
+
+Per dimension, a double integrator ``ÿ = u`` follows a reference ``r(t)`` on ``[0, T]``
+minimising ``∫ q1 (y − r)² + q2 (ẏ − ṙ)² + R u² dt`` under the hard boundary conditions
+``y(0), ẏ(0), y(T), ẏ(T)``. The optimum satisfies the Euler–Poisson equation
+
+    R y'''' − q2 ÿ + q1 y = q1 r − q2 r̈ .
+
+For a polynomial ``r`` (a Chebyshev series) it has a polynomial particular solution ``p``
+of the same degree — one triangular solve in coefficient space, since the operator is
+``q1·I`` plus nilpotent terms — plus four exponential modes with exponents ±λ, the roots
+of ``R λ⁴ − q2 λ² + q1 = 0``. Growing modes are written ``e^{λ(t−T)}`` so nothing
+overflows; their four coefficients come from the boundary conditions, so start and goal
+are met to rounding error. Only the ratios of q1, q2 and R matter.
+
+With the paper's q1 = 1, q2 = 0.1, R = 1e-12 the roots are λ ≈ 3.2 s⁻¹ (a position
+boundary layer of about 0.3 s) and λ ≈ 3.2e5 s⁻¹ (a velocity layer of microseconds).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from numpy.polynomial import chebyshev
+
+#: Chebyshev degree used to represent a sampled mean before tracking it.
+SAMPLED_DEGREE = 24
+
+
+@dataclass(frozen=True)
+class TrackingWeights:
+    """Cost weights of the tracking problem (paper appendix: stiff, slight focus on position)."""
+
+    q1: float = 1.0
+    q2: float = 0.1
+    R: float = 1e-12
+
+    def __post_init__(self) -> None:
+        if not self.q1 > 0:
+            raise ValueError(f"q1: must be positive, got {self.q1!r}")
+        if not self.q2 >= 0:
+            raise ValueError(f"q2: must be zero or positive, got {self.q2!r}")
+        if not self.R > 0:
+            raise ValueError(f"R: must be positive, got {self.R!r}")
+
+    def exponents(self) -> np.ndarray:
+        """The two roots λ with Re λ ≥ 0 of R λ⁴ − q2 λ² + q1 = 0 (complex in general)."""
+        discriminant = np.sqrt(complex(self.q2**2 - 4.0 * self.R * self.q1))
+        large = (self.q2 + discriminant) / (2.0 * self.R)
+        small = (self.q1 / self.R) / large  # product of the roots; avoids cancellation
+        roots = np.sqrt(np.array([small, large], dtype=np.complex128))
+        return np.where(roots.real < 0, -roots, roots)
+
+
+@lru_cache(maxsize=64)
+def _derivative_matrix(size: int) -> np.ndarray:
+    """D with D @ c = Chebyshev coefficients of dc/dτ, padded to ``size``."""
+    matrix = np.zeros((size, size))
+    for column in range(size):
+        unit = np.zeros(size)
+        unit[column] = 1.0
+        derivative = chebyshev.chebder(unit)
+        matrix[: derivative.size, column] = derivative
+    return matrix
+
+
+def particular_solution(coefficients: np.ndarray, duration: float, weights: TrackingWeights) -> np.ndarray:
+    """Chebyshev coefficients of the polynomial solution p for reference coefficients (K, D)."""
+    size = coefficients.shape[0]
+    derivative = _derivative_matrix(size) * (2.0 / duration)  # d/dt = (2/T) d/dτ
+    second = derivative @ derivative
+    operator = weights.R * (second @ second) - weights.q2 * second + weights.q1 * np.eye(size)
+    return np.linalg.solve(operator, (weights.q1 * np.eye(size) - weights.q2 * second) @ coefficients)
+
+
+def track_chebyshev(
+    coefficients: np.ndarray,
+    t: np.ndarray,
+    start: np.ndarray,
+    goal: np.ndarray,
+    *,
+    start_velocity: np.ndarray | None = None,
+    goal_velocity: np.ndarray | None = None,
+    weights: TrackingWeights = TrackingWeights(),
+) -> np.ndarray:
+    """Optimal positions (len(t), D) tracking a Chebyshev reference over ``[t[0], t[-1]]``.
+
+    ``coefficients`` (K, D) describe ``r`` in τ = 2 (t − t0)/T − 1. Velocities at the ends
+    default to zero (rest to rest, as human point-to-point movements are).
+    """
+    coefficients = np.asarray(coefficients, dtype=np.float64)
+    if coefficients.ndim == 1:
+        coefficients = coefficients[:, None]
+    dim = coefficients.shape[1]
+    t = np.asarray(t, dtype=np.float64)
+    duration = float(t[-1] - t[0])
+    elapsed = t - t[0]
+    tau = 2.0 * elapsed / duration - 1.0
+    zeros = np.zeros(dim)
+    start_velocity = zeros if start_velocity is None else np.asarray(start_velocity, dtype=np.float64)
+    goal_velocity = zeros if goal_velocity is None else np.asarray(goal_velocity, dtype=np.float64)
+
+    particular = particular_solution(coefficients, duration, weights)
+    particular_velocity = chebyshev.chebder(particular, axis=0) * (2.0 / duration)
+    ends = np.array([-1.0, 1.0])
+    p_ends = chebyshev.chebval(ends, particular).T  # (2, D)
+    dp_ends = (
+        chebyshev.chebval(ends, particular_velocity).T if particular_velocity.size else np.zeros((2, dim))
+    )
+
+    lam = weights.exponents()
+    # Modes: e^{-λ t} (decaying from the start) and e^{λ (t - T)} (rising into the goal).
+    rates = np.concatenate([-lam, lam])
+    offsets = np.array([0.0, 0.0, duration, duration])
+
+    boundary_times = np.array([0.0, duration])
+    values = np.exp(np.outer(boundary_times, rates) - rates * offsets)  # (2, 4)
+    system = np.vstack([values[0], rates * values[0], values[1], rates * values[1]])
+    residual = np.vstack(
+        [start - p_ends[0], start_velocity - dp_ends[0], goal - p_ends[1], goal_velocity - dp_ends[1]]
+    ).astype(np.complex128)
+    mode_coefficients = np.linalg.solve(system, residual)  # (4, D)
+    homogeneous = np.exp(np.outer(elapsed, rates) - rates * offsets) @ mode_coefficients
+    return chebyshev.chebval(tau, particular).T + homogeneous.real
+
+
+def fit_chebyshev(t: np.ndarray, positions: np.ndarray, degree: int) -> np.ndarray:
+    """Least-squares Chebyshev coefficients (degree + 1, D) of positions over τ ∈ [−1, 1]."""
+    tau = 2.0 * (t - t[0]) / (t[-1] - t[0]) - 1.0
+    degree = min(degree, len(t) - 1)
+    return chebyshev.chebfit(tau, positions, degree)
+
+
+def track_samples(
+    t: np.ndarray,
+    positions: np.ndarray,
+    start: np.ndarray,
+    goal: np.ndarray,
+    *,
+    weights: TrackingWeights = TrackingWeights(),
+    degree: int = SAMPLED_DEGREE,
+) -> np.ndarray:
+    """Boundary-exact tracking of a sampled mean (DESIGN §4.6), via a Chebyshev fit of it."""
+    return track_chebyshev(fit_chebyshev(t, positions, degree), t, start, goal, weights=weights)

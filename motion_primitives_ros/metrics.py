@@ -1,0 +1,71 @@
+"""The paper's error measures (DESIGN §3; paper §"Performance measures").
+
+- ``rmse``: ``d = sqrt(mean_i ||r_i - o_i||^2)`` between two trajectories of equal length;
+- ``endpoint_error``: ``d_e = ||r_N - o_N||``;
+- ``human_variance``: ``d_h``, the same RMS between two repetitions after down-sampling
+  the longer one to the shorter one's length (uniformly in its own time).
+
+Medians are reported because the distributions are skewed; ``summarize`` gives median
+and quartiles.
+"""
+
+from __future__ import annotations
+
+from typing import Iterable
+
+import numpy as np
+
+from .trajectory import Trajectory, TrajectoryError
+
+
+def _positions(trajectory: Trajectory | np.ndarray) -> np.ndarray:
+    if isinstance(trajectory, Trajectory):
+        return trajectory.positions
+    array = np.asarray(trajectory, dtype=np.float64)
+    return array[:, None] if array.ndim == 1 else array
+
+
+def _check_same_shape(generated: np.ndarray, observed: np.ndarray) -> None:
+    if generated.shape != observed.shape:
+        raise TrajectoryError(
+            f"positions: shapes {generated.shape} and {observed.shape} differ; "
+            "generate with num_samples of the observed trajectory, or use human_variance"
+        )
+
+
+def rmse(generated: Trajectory | np.ndarray, observed: Trajectory | np.ndarray) -> float:
+    """RMS Euclidean distance between corresponding samples (paper eq. d)."""
+    r, o = _positions(generated), _positions(observed)
+    _check_same_shape(r, o)
+    return float(np.sqrt(np.mean(np.sum((r - o) ** 2, axis=1))))
+
+
+def endpoint_error(generated: Trajectory | np.ndarray, observed: Trajectory | np.ndarray) -> float:
+    """Distance between the last samples (paper eq. d_e)."""
+    r, o = _positions(generated), _positions(observed)
+    if r.shape[1] != o.shape[1]:
+        raise TrajectoryError(f"positions: dimensions {r.shape[1]} and {o.shape[1]} differ")
+    return float(np.linalg.norm(r[-1] - o[-1]))
+
+
+def downsample_to(trajectory: Trajectory, num_samples: int) -> np.ndarray:
+    """Positions resampled uniformly in the trajectory's own time to ``num_samples``."""
+    if num_samples == trajectory.num_samples:
+        return trajectory.positions
+    return trajectory.resample(num_samples).positions
+
+
+def human_variance(first: Trajectory, second: Trajectory) -> float:
+    """``d_h``: RMS between two repetitions, the longer down-sampled to the shorter's length."""
+    n = min(first.num_samples, second.num_samples)
+    return rmse(downsample_to(first, n), downsample_to(second, n))
+
+
+def summarize(values: Iterable[float]) -> dict[str, float]:
+    """Median and quartiles of the finite values, plus how many there were."""
+    array = np.asarray(list(values), dtype=np.float64)
+    array = array[np.isfinite(array)]
+    if array.size == 0:
+        return {"n": 0, "median": float("nan"), "q1": float("nan"), "q3": float("nan")}
+    q1, median, q3 = np.percentile(array, [25.0, 50.0, 75.0])
+    return {"n": int(array.size), "median": float(median), "q1": float(q1), "q3": float(q3)}

@@ -1,0 +1,139 @@
+"""The trajectory model (DESIGN §3): sample times and positions, validated once.
+
+A :class:`Trajectory` is immutable in spirit: its arrays are private copies marked
+read-only, so an encoder can never change a caller's data and a caller can never
+change a model's training data behind its back.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+class TrajectoryError(ValueError):
+    """A trajectory's data are unusable; the message names the field and the problem."""
+
+
+def _as_readonly(name: str, values: object, ndim: int) -> np.ndarray:
+    try:
+        array = np.array(values, dtype=np.float64, copy=True)
+    except (TypeError, ValueError) as exc:
+        raise TrajectoryError(f"{name}: not numeric ({exc})") from None
+    if array.ndim != ndim:
+        raise TrajectoryError(f"{name}: expected a {ndim}-D array, got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        bad = np.argwhere(~np.isfinite(array))[0]
+        raise TrajectoryError(f"{name}: NaN or inf at index {tuple(int(i) for i in bad)}")
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """Sample times ``t`` (N,) in seconds, strictly increasing, and ``positions`` (N, D).
+
+    ``covariances`` (N, D, D), when present, is the per-sample positional covariance of a
+    generated trajectory (GMR, ProMP). Positions may be given as shape (N,) for D = 1.
+    """
+
+    t: np.ndarray
+    positions: np.ndarray
+    covariances: np.ndarray | None = field(default=None)
+
+    def __post_init__(self) -> None:
+        t = _as_readonly("t", self.t, 1)
+        positions = np.asarray(self.positions)
+        if positions.ndim == 1:
+            positions = positions[:, None]
+        positions = _as_readonly("positions", positions, 2)
+        if positions.shape[0] != t.shape[0]:
+            raise TrajectoryError(
+                f"positions: {positions.shape[0]} samples but t has {t.shape[0]}"
+            )
+        if t.shape[0] < 2:
+            raise TrajectoryError(f"t: at least 2 samples are needed, got {t.shape[0]}")
+        if positions.shape[1] < 1:
+            raise TrajectoryError("positions: at least one dimension is needed")
+        steps = np.diff(t)
+        if np.any(steps <= 0):
+            index = int(np.argmax(steps <= 0)) + 1
+            kind = "duplicate" if steps[index - 1] == 0 else "decreasing"
+            raise TrajectoryError(
+                f"t: times must be strictly increasing; {kind} time {t[index]!r} at index {index}"
+            )
+        object.__setattr__(self, "t", t)
+        object.__setattr__(self, "positions", positions)
+        if self.covariances is not None:
+            covariances = _as_readonly("covariances", self.covariances, 3)
+            expected = (t.shape[0], positions.shape[1], positions.shape[1])
+            if covariances.shape != expected:
+                raise TrajectoryError(
+                    f"covariances: expected shape {expected}, got {covariances.shape}"
+                )
+            object.__setattr__(self, "covariances", covariances)
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def num_samples(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def dim(self) -> int:
+        return int(self.positions.shape[1])
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+    @property
+    def start(self) -> np.ndarray:
+        return self.positions[0]
+
+    @property
+    def goal(self) -> np.ndarray:
+        return self.positions[-1]
+
+    @property
+    def sample_period(self) -> float:
+        """Median time step: robust to the odd dropped frame of a tracker."""
+        return float(np.median(np.diff(self.t)))
+
+    # ------------------------------------------------------------------ operations
+    def require_samples(self, minimum: int, reason: str) -> None:
+        """Raise a :class:`TrajectoryError` when there are fewer than ``minimum`` samples."""
+        if self.num_samples < minimum:
+            raise TrajectoryError(
+                f"positions: {self.num_samples} samples, but {reason} needs at least {minimum}"
+            )
+
+    def velocities(self) -> np.ndarray:
+        """Finite-difference velocities (second order inside, first order at the ends)."""
+        return np.gradient(self.positions, self.t, axis=0)
+
+    def accelerations(self) -> np.ndarray:
+        return np.gradient(self.velocities(), self.t, axis=0)
+
+    def resample(self, num_samples: int) -> "Trajectory":
+        """Linear interpolation onto ``num_samples`` evenly spaced times over the same span."""
+        if num_samples < 2:
+            raise TrajectoryError(f"num_samples: at least 2, got {num_samples}")
+        t_new = np.linspace(self.t[0], self.t[-1], num_samples)
+        return Trajectory(t_new, interpolate(self.t, self.positions, t_new))
+
+    def __repr__(self) -> str:
+        extra = ", with covariances" if self.covariances is not None else ""
+        return (
+            f"Trajectory(num_samples={self.num_samples}, dim={self.dim}, "
+            f"duration={self.duration:.3f} s{extra})"
+        )
+
+
+def interpolate(t: np.ndarray, values: np.ndarray, t_new: np.ndarray) -> np.ndarray:
+    """Piecewise-linear interpolation of ``values`` (N, ...) at ``t_new``, all columns at once."""
+    t_new = np.clip(np.asarray(t_new, dtype=np.float64), t[0], t[-1])
+    index = np.clip(np.searchsorted(t, t_new, side="right") - 1, 0, len(t) - 2)
+    fraction = (t_new - t[index]) / (t[index + 1] - t[index])
+    fraction = fraction.reshape(fraction.shape + (1,) * (values.ndim - 1))
+    return values[index] * (1.0 - fraction) + values[index + 1] * fraction
