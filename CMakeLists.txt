@@ -1,0 +1,32 @@
+cmake_minimum_required(VERSION 3.8)
+project(motion_primitives_ros)
+
+find_package(ament_cmake REQUIRED)
+find_package(ament_cmake_python REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(builtin_interfaces REQUIRED)
+find_package(std_msgs REQUIRED)
+find_package(geometry_msgs REQUIRED)
+find_package(nav_msgs REQUIRED)
+find_package(trajectory_msgs REQUIRED)
+
+file(GLOB _msgs RELATIVE ${CMAKE_CURRENT_SOURCE_DIR} msg/*.msg)
+file(GLOB _srvs RELATIVE ${CMAKE_CURRENT_SOURCE_DIR} srv/*.srv)
+rosidl_generate_interfaces(${PROJECT_NAME}
+  ${_msgs} ${_srvs}
+  DEPENDENCIES builtin_interfaces std_msgs geometry_msgs nav_msgs trajectory_msgs
+)
+
+# rosidl_generator_py already installs a Python package of this name (msg/, srv/ and an
+# empty __init__.py), so ament_python_install_package() would fail with "installed
+# before". Merge the hand-written modules into it instead (DESIGN §7.1).
+install(DIRECTORY motion_primitives_ros/
+  DESTINATION ${PYTHON_INSTALL_DIR}/motion_primitives_ros
+  PATTERN "__pycache__" EXCLUDE)
+
+install(PROGRAMS scripts/motion-primitives
+  DESTINATION lib/${PROJECT_NAME})
+
+install(DIRECTORY config bags msg srv DESTINATION share/${PROJECT_NAME})
+
+ament_package()
