@@ -70,3 +70,64 @@ def point_to_point(
         rng = np.random.default_rng() if rng is None else rng
         positions = positions + rng.normal(0.0, noise, positions.shape)
     return Trajectory(t, positions)
+
+
+# ---------------------------------------------------------------------- test sets
+#: The paper's start S at grid point (4, 0) of a 10 cm table grid, at hand height.
+TABLE_START = np.array([0.40, 0.0, 0.02])
+
+
+def repetitions(
+    start: Sequence[float],
+    goal: Sequence[float],
+    count: int,
+    rng: np.random.Generator,
+    *,
+    speed: float = 0.55,
+    lift: float = 0.05,
+    bow: float = 0.02,
+    noise: float = 0.0002,
+    variability: float = 0.1,
+    rate: float = 100.0,
+) -> list[Trajectory]:
+    """``count`` repetitions of one movement: the same habit (duration from the distance at
+    ``speed`` m/s, lift, bow) with relative trial-to-trial variability and tracking noise."""
+    start, goal = np.asarray(start, dtype=np.float64), np.asarray(goal, dtype=np.float64)
+    distance = float(np.linalg.norm(goal - start))
+    base_duration = float(np.clip(0.35 + distance / speed, 0.6, 1.3))
+    movements = []
+    for _ in range(count):
+        jitter = 1.0 + variability * rng.standard_normal(3)
+        movements.append(point_to_point(
+            start + rng.normal(0.0, 0.002, start.shape),
+            goal + rng.normal(0.0, 0.002, goal.shape),
+            float(np.clip(base_duration * jitter[0], 0.59, 1.30)),
+            rate=rate,
+            lift=lift * jitter[1],
+            lift_peak=float(np.clip(0.5 + 0.05 * rng.standard_normal(), 0.36, 0.64)),
+            bow=bow * jitter[2],
+            timing_skew=0.05 * rng.standard_normal(),
+            noise=noise,
+            rng=rng,
+        ))
+    return movements
+
+
+def human_like_set(count: int, seed: int = 0, *, dim: int = 3, noise: float = 0.0002) -> list[Trajectory]:
+    """``count`` varied point-to-point movements over the table (60–130 samples at 100 Hz):
+    targets on the grid around S, lifts of 2–8 cm, sideways bows of up to ±3 cm,
+    sub-millimetre tracking noise. ``dim`` other than 3 gives joint-space-like data."""
+    rng = np.random.default_rng(seed)
+    movements = []
+    for _ in range(count):
+        if dim == 3:
+            goal = TABLE_START + np.array([rng.uniform(-0.3, 0.3), rng.uniform(0.05, 0.3), rng.uniform(-0.01, 0.08)])
+            movements.extend(repetitions(
+                TABLE_START, goal, 1, rng, lift=rng.uniform(0.02, 0.08), bow=rng.uniform(-0.03, 0.03), noise=noise,
+            ))
+        else:
+            start = rng.uniform(-1.0, 1.0, dim)
+            goal = start + rng.uniform(-0.8, 0.8, dim)
+            movements.append(point_to_point(start, goal, rng.uniform(0.6, 1.3), timing_skew=0.1 * rng.standard_normal(),
+                                            noise=noise, rng=rng))
+    return movements
