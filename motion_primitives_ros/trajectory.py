@@ -61,18 +61,18 @@ class Trajectory:
             index = int(np.argmax(steps <= 0)) + 1
             kind = "duplicate" if steps[index - 1] == 0 else "decreasing"
             raise TrajectoryError(
-                f"t: times must be strictly increasing; {kind} time {t[index]!r} at index {index}"
+                f"t: times must be strictly increasing; {kind} time {float(t[index])!r} at index {index}"
             )
         object.__setattr__(self, "t", t)
         object.__setattr__(self, "positions", positions)
         if self.covariances is not None:
-            covariances = _as_readonly("covariances", self.covariances, 3)
+            covariances = np.asarray(self.covariances)
             expected = (t.shape[0], positions.shape[1], positions.shape[1])
             if covariances.shape != expected:
                 raise TrajectoryError(
                     f"covariances: expected shape {expected}, got {covariances.shape}"
                 )
-            object.__setattr__(self, "covariances", covariances)
+            object.__setattr__(self, "covariances", _as_readonly("covariances", covariances, 3))
 
     # ------------------------------------------------------------------ properties
     @property
