@@ -1,0 +1,60 @@
+"""``motion-primitives demo``: a one-minute tour on generated human-like movements.
+
+Reconstructs varied point-to-point movements with every registered encoder for a few K
+and generalizes from two targets to the one between them, printing the paper's errors
+next to the human variance between repetitions. No bag and no ROS needed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+
+import numpy as np
+
+from .encoders import ENCODERS, make_encoder
+from .metrics import human_variance, rmse, summarize
+from .synthetic import TABLE_START, human_like_set, repetitions
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("demo", help="reconstruct and generalize generated human-like movements",
+                                   description=__doc__)
+    parser.add_argument("--movements", type=int, default=200, help="movements to reconstruct (default 200)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    movements = human_like_set(args.movements, seed=args.seed)
+    print(f"Reconstruction of {len(movements)} movements: median RMSE d in mm (quartiles)")
+    print(f"{'encoder':8s}" + "".join(f"{'K = ' + str(k):>22s}" for k in (3, 7, 11)))
+    for name in sorted(ENCODERS):
+        cells = []
+        for kernels in (3, 7, 11):
+            models = make_encoder(name, kernels).fit_each(movements)
+            s = summarize(rmse(m.generate(), d) for m, d in zip(models, movements))
+            cells.append(f"{s['median'] * 1e3:7.2f} ({s['q1'] * 1e3:5.2f}–{s['q3'] * 1e3:5.2f})")
+        print(f"{name:8s}" + "".join(f"{c:>22s}" for c in cells))
+
+    rng = np.random.default_rng(args.seed)
+    errors: dict[str, list[float]] = {name: [] for name in ENCODERS}
+    variance: list[float] = []
+    for column in (-0.3, -0.1, 0.1, 0.3):
+        targets = [TABLE_START + np.array([column, 0.1 * row, 0.0]) for row in (1, 2, 3)]
+        sets = [repetitions(TABLE_START, goal, 3, rng, lift=0.02 + 0.12 * np.linalg.norm(goal - TABLE_START))
+                for goal in targets]
+        outer, middle = sets[0] + sets[2], sets[1]
+        variance += [human_variance(a, b) for a, b in itertools.combinations(middle, 2)]
+        for name in ENCODERS:
+            try:
+                model = make_encoder(name, 7).fit(outer)
+            except ValueError:
+                continue
+            errors[name] += [rmse(model.generate(d.start, d.goal, num_samples=d.num_samples), d) for d in middle]
+    print("\nInterpolation from 6 demonstrations (two targets × 3) to the middle target, K = 7:")
+    print(f"  human variance between repetitions: median {np.median(variance) * 1e3:.2f} mm")
+    for name, values in sorted(errors.items()):
+        if values:
+            print(f"  {name:8s} median {np.median(values) * 1e3:.2f} mm")
+    return 0
