@@ -7,11 +7,13 @@ from typing import Any, Mapping
 from .base import MODEL_FORMAT, MODEL_FORMAT_VERSION, DemoSummary, Encoder, EncoderError, Model
 from .dmp import DMPEncoder, DMPModel
 from .ocp import OCPEncoder, OCPModel
+from .promp import ProMPEncoder, ProMPModel
 
 #: name → (encoder class, model class). Other frameworks register here as they land.
 ENCODERS: dict[str, tuple[type[Encoder], type[Model]]] = {
     "dmp": (DMPEncoder, DMPModel),
     "ocp": (OCPEncoder, OCPModel),
+    "promp": (ProMPEncoder, ProMPModel),
 }
 
 

@@ -1,0 +1,379 @@
+"""Probabilistic Movement Primitives (Paraschos et al. 2013; paper §3.D; DESIGN §4.5).
+
+Representation. Over the phase z = (t − t0)/T ∈ [0, 1] of each demonstration, K
+normalized Gaussian basis functions
+
+    φ_k(z) = b_k(z) / Σ_j b_j(z),    b_k(z) = exp(−(z − c_k)² / (2h)),    c_k = k/(K − 1),
+
+with the variance ``h = 1 / (8 K² ln(1/width))``. ``width`` ∈ (0, 1) is the "overlap" of
+``movement_primitives`` (which hard-codes 0.7): a kernel still has ``width`` of its peak
+value at half a nominal spacing 1/(2K) from its centre, ``exp(−(1/2K)²/(2h)) = width``.
+Larger is wider; the paper found 0.7 too narrow and tuned it in [0.75, 0.95] (appendix
+"ProMP"); the default 0.85 is the middle of that range.
+
+A trajectory of dimension D is ``y(z) = Ψ(z) w`` with ``Ψ(z) = I_D ⊗ φ(z)ᵀ`` (D × DK) and
+the weights stacked dimension-major, ``w[d·K + k]``.
+
+Learning (plain maximum likelihood with a regularizing prior, instead of the
+Lazaric & Ghavamzadeh EM of ``movement_primitives``):
+
+1. Every demonstration is shifted so its end point is 0 (the paper's generalization
+   frame, §3.D.2; used for one demonstration too, so every model is stored alike).
+2. Per-demo weights by ridge regression on all samples, all demos and dimensions at once:
+   ``w_n = (Φ_nᵀΦ_n / N_n + λ I)⁻¹ Φ_nᵀ(y_n − g_n) / N_n`` (λ = ``ridge``, per sample).
+3. A Gaussian over the stacked weights with full cross-dimension covariance:
+   ``μ_w = mean_n w_n``, ``Σ_w = (1/N) Σ_n (w_n − μ_w)(w_n − μ_w)ᵀ + Σ_0``, with the prior
+   ``Σ_0 = s² I_D ⊗ R``, s = ``prior_std`` and ``R_ij = exp(−(c_i − c_j)²/(2ℓ²))``
+   (ℓ = ``prior_length``; ℓ = 0 gives R = I). Σ_0 makes one demonstration usable (no
+   spread at all) and keeps few demonstrations (rank N − 1 < DK) well-conditioned; a
+   smooth R spreads a correction over about ℓ of the phase instead of kinking the path.
+
+Generation for a new start y_s and goal g (paper §3.D.2): in the end-at-0 frame, condition
+the weight distribution on observations ``y_m`` at phases ``z_m`` — the start
+``y_s − g`` at z = 0 (``conditioning="start"``, the paper's), also ``0`` at z = 1
+(``"start_goal"``), neither (``"none"``: the mean) — plus any via-points added with
+:meth:`ProMPModel.condition` (absolute positions, so ``p − g``). Stacking the M
+observations as ``H = [Ψ(z_1); …; Ψ(z_M)]`` (MD × DK) and ``Σ_y`` (MD × MD, block
+diagonal, ``observation_std² I`` unless a via-point gives its own covariance):
+
+    L = Σ_w Hᵀ (Σ_y + H Σ_w Hᵀ)⁻¹,     μ' = μ_w + L (y − H μ_w),
+    Σ' = (I − L H) Σ_w (I − L H)ᵀ + L Σ_y Lᵀ      (Joseph form of Σ_w − L H Σ_w: PSD).
+
+The result is shifted by g: mean ``Ψ(z) μ' + g`` and covariance ``Ψ(z) Σ' Ψ(z)ᵀ`` per
+sample (``Trajectory.covariances``, N × D × D, computed as a Gram matrix so it is PSD).
+The conditioned start is met to ``observation_std² / (observation_std² + var)`` of the
+correction, not exactly; ``exact_boundaries=True`` adds the shared boundary-exact tracking
+(DESIGN §4.6) on the mean.
+
+Free parameters (paper §3.D.1, DESIGN §4 table), general D:
+
+- several demonstrations: DK means and the DK(DK + 1)/2 entries of the symmetric
+  covariance, ``DK + DK(DK + 1)/2`` — 9(K² + K)/2 for D = 3;
+- one demonstration: there is no spread to learn; the covariance is the prior's block
+  diagonal ``I_D ⊗ s²R`` ("only very sparsely populated"), one K × K block shared by all
+  dimensions whose diagonal is fixed by the regularization, leaving its K(K − 1)/2
+  off-diagonal entries: ``DK + K(K − 1)/2`` — (K² + 5K)/2 for D = 3, the paper's count.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar, Mapping, Sequence
+
+import numpy as np
+
+from ..trajectory import Trajectory
+from .base import DemoSummary, Encoder, EncoderError, Hyperparameter, Model, check_demos, decode_array, encode_array
+from .batch import DemoBatch
+
+CONDITIONING = ("start", "start_goal", "none")
+
+
+def basis_variance(num_kernels: int, width: float) -> float:
+    """h of the Gaussian kernels: ``exp(−(1/(2K))² / (2h)) = width``."""
+    return 1.0 / (8.0 * num_kernels**2 * np.log(1.0 / width))
+
+
+def basis_functions(phase: np.ndarray, num_kernels: int, width: float) -> np.ndarray:
+    """Normalized Gaussian basis φ(z), shape phase.shape + (K,); rows sum to 1."""
+    centres = np.linspace(0.0, 1.0, num_kernels)
+    scaled = (np.asarray(phase, dtype=np.float64)[..., None] - centres) ** 2 / (2.0 * basis_variance(num_kernels, width))
+    # Subtracting the row minimum before exp keeps far-off phases from underflowing to 0/0.
+    activations = np.exp(-(scaled - scaled.min(axis=-1, keepdims=True)))
+    return activations / activations.sum(axis=-1, keepdims=True)
+
+
+def prior_correlation(num_kernels: int, length: float) -> np.ndarray:
+    """R (K, K): squared-exponential correlation of the kernel weights over the phase."""
+    if length == 0.0:
+        return np.eye(num_kernels)
+    centres = np.linspace(0.0, 1.0, num_kernels)
+    return np.exp(-((centres[:, None] - centres[None, :]) ** 2) / (2.0 * length**2))
+
+
+def psd_factor(covariance: np.ndarray) -> np.ndarray:
+    """F with F Fᵀ = covariance (symmetric PSD): Cholesky, or for a singular matrix the
+    eigendecomposition with rounding-level negative eigenvalues clipped to 0."""
+    symmetric = 0.5 * (covariance + covariance.T)
+    try:
+        return np.linalg.cholesky(symmetric)
+    except np.linalg.LinAlgError:
+        values, vectors = np.linalg.eigh(symmetric)
+        return vectors * np.sqrt(np.clip(values, 0.0, None))
+
+
+@dataclass(frozen=True, eq=False)
+class ViaPoint:
+    """A position (absolute coordinates) required at a phase, with its covariance (D, D)."""
+
+    phase: float
+    position: np.ndarray
+    covariance: np.ndarray | None = None
+
+    def to_state(self) -> dict[str, Any]:
+        return {
+            "phase": self.phase,
+            "position": encode_array(self.position),
+            "covariance": None if self.covariance is None else encode_array(self.covariance),
+        }
+
+    @classmethod
+    def from_state(cls, state: Mapping[str, Any], name: str) -> "ViaPoint":
+        try:
+            covariance = state["covariance"]
+            return cls(
+                float(state["phase"]),
+                decode_array(state["position"], f"{name}.position"),
+                None if covariance is None else decode_array(covariance, f"{name}.covariance"),
+            )
+        except (KeyError, TypeError) as exc:
+            raise EncoderError(f"{name}: not a via-point ({exc!r})") from None
+
+
+class ProMPEncoder(Encoder):
+    name = "promp"
+    hyperparameter_specs: ClassVar[Mapping[str, Hyperparameter]] = {
+        "width": Hyperparameter(
+            0.85, "basis overlap: a kernel keeps this fraction of its peak at 1/(2K) from its centre "
+            "(movement_primitives: 0.7; paper tuned 0.75–0.95)", minimum=0.05, maximum=0.995),
+        "ridge": Hyperparameter(1e-8, "ridge λ of the per-demo weight fit (per sample)", minimum=0.0, maximum=1.0),
+        "prior_std": Hyperparameter(0.01, "s: standard deviation of the weight prior Σ0 (data units)",
+                                    minimum=1e-9, maximum=1e3),
+        "prior_length": Hyperparameter(0.2, "ℓ: phase correlation length of the weight prior (0: white)",
+                                       minimum=0.0, maximum=10.0),
+        "observation_std": Hyperparameter(1e-4, "standard deviation of a conditioned start, goal or "
+                                          "via-point without its own covariance (data units)",
+                                          minimum=1e-9, maximum=1e3),
+        "conditioning": Hyperparameter("start", "what generate() conditions on: the paper's start, "
+                                       "start and goal together, or nothing (the mean)", choices=CONDITIONING),
+    }
+
+    @property
+    def width(self) -> float:
+        return float(self.hyperparameters["width"])
+
+    def basis(self, phase: np.ndarray) -> np.ndarray:
+        return basis_functions(phase, self.num_kernels, self.width)
+
+    def prior(self, dim: int) -> np.ndarray:
+        """Σ0 = s² I_D ⊗ R, (DK, DK)."""
+        h = self.hyperparameters
+        block = h["prior_std"] ** 2 * prior_correlation(self.num_kernels, float(h["prior_length"]))
+        return np.kron(np.eye(dim), block)
+
+    def fit(self, demos: Sequence[Trajectory]) -> "ProMPModel":
+        demos = check_demos(demos, self.min_samples, self.name)
+        weights = self.demo_weights(DemoBatch.of(demos))  # (B, DK)
+        mean = weights.mean(axis=0)
+        centred = weights - mean
+        covariance = centred.T @ centred / weights.shape[0] + self.prior(demos[0].dim)
+        return ProMPModel(self, DemoSummary.of(demos), mean, covariance)
+
+    def fit_each(self, demos: Sequence[Trajectory]) -> list["ProMPModel"]:
+        demos = check_demos(demos, self.min_samples, self.name)
+        weights = self.demo_weights(DemoBatch.of(demos))
+        prior = self.prior(demos[0].dim)
+        return [ProMPModel(self, DemoSummary.of([d]), w, prior.copy()) for d, w in zip(demos, weights)]
+
+    def demo_weights(self, batch: DemoBatch) -> np.ndarray:
+        """Ridge weights (B, DK), stacked dimension-major, of every demo shifted to end at 0."""
+        design = self.basis(batch.phase) * batch.mask[:, :, None]  # (B, N, K), padding zeroed
+        counts = batch.lengths[:, None, None].astype(np.float64)
+        gram = np.einsum("bnk,bnj->bkj", design, design) / counts
+        gram += self.hyperparameters["ridge"] * np.eye(self.num_kernels)
+        moment = np.einsum("bnk,bnd->bkd", design, batch.positions - batch.goals[:, None, :]) / counts
+        weights = np.linalg.solve(gram, moment)  # (B, K, D)
+        return weights.transpose(0, 2, 1).reshape(weights.shape[0], -1)
+
+
+class ProMPModel(Model):
+    """A Gaussian N(μ_w, Σ_w) over stacked weights in the end-at-0 frame, plus via-points."""
+
+    encoder: ProMPEncoder
+
+    def __init__(
+        self,
+        encoder: ProMPEncoder,
+        demos: DemoSummary,
+        weight_mean: np.ndarray,
+        weight_covariance: np.ndarray,
+        via_points: Sequence[ViaPoint] = (),
+    ) -> None:
+        super().__init__(encoder, demos)
+        size = demos.dim * encoder.num_kernels
+        weight_mean = np.array(weight_mean, dtype=np.float64)
+        weight_covariance = np.array(weight_covariance, dtype=np.float64)
+        if weight_mean.shape != (size,):
+            raise EncoderError(f"state.weight_mean: expected shape ({size},), got {weight_mean.shape}")
+        if weight_covariance.shape != (size, size):
+            raise EncoderError(
+                f"state.weight_covariance: expected shape ({size}, {size}), got {weight_covariance.shape}"
+            )
+        if not np.array_equal(weight_covariance, weight_covariance.T):
+            raise EncoderError("state.weight_covariance: must be symmetric")
+        for array in (weight_mean, weight_covariance):
+            array.setflags(write=False)
+        self.weight_mean = weight_mean
+        self.weight_covariance = weight_covariance
+        self.via_points: tuple[ViaPoint, ...] = tuple(via_points)
+
+    @property
+    def num_parameters(self) -> int:
+        """DK + DK(DK+1)/2 for several demos; DK + K(K−1)/2 for one (module doc)."""
+        size = self.dim * self.num_kernels
+        if self.demos.count == 1:
+            return size + self.num_kernels * (self.num_kernels - 1) // 2
+        return size + size * (size + 1) // 2
+
+    # ------------------------------------------------------------------ conditioning
+    def condition(
+        self,
+        phase: float,
+        position: Sequence[float] | np.ndarray,
+        covariance: Sequence[Sequence[float]] | np.ndarray | None = None,
+    ) -> "ProMPModel":
+        """A new model that also passes through ``position`` (absolute) at ``phase`` ∈ [0, 1].
+
+        ``covariance`` (D, D) says how tightly (default ``observation_std² I``). The
+        via-point is applied jointly with the start (and goal) at every ``generate``; this
+        model is left unchanged.
+        """
+        if isinstance(phase, (bool, np.bool_)) or not isinstance(phase, (int, float, np.number)):
+            raise EncoderError(f"phase: expected a number in [0, 1], got {phase!r}")
+        phase = float(phase)
+        if not 0.0 <= phase <= 1.0:
+            raise EncoderError(f"phase: {phase!r} is outside [0, 1]")
+        point = self._point("position", position)
+        point.setflags(write=False)
+        if covariance is not None:
+            covariance = self._check_covariance(covariance)
+        via = ViaPoint(phase, point, covariance)
+        return ProMPModel(self.encoder, self.demos, self.weight_mean, self.weight_covariance,
+                          self.via_points + (via,))
+
+    def _check_covariance(self, value: Any) -> np.ndarray:
+        try:
+            covariance = np.array(value, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise EncoderError(f"covariance: expected a {self.dim}×{self.dim} matrix, got {value!r}") from None
+        if covariance.shape != (self.dim, self.dim):
+            raise EncoderError(f"covariance: expected shape ({self.dim}, {self.dim}), got {covariance.shape}")
+        if not np.all(np.isfinite(covariance)):
+            raise EncoderError("covariance: NaN or inf")
+        if not np.allclose(covariance, covariance.T, rtol=0.0, atol=1e-12 * max(1.0, np.abs(covariance).max())):
+            raise EncoderError("covariance: must be symmetric")
+        covariance = 0.5 * (covariance + covariance.T)
+        smallest = float(np.linalg.eigvalsh(covariance)[0])
+        if smallest < -1e-12 * max(1.0, np.abs(covariance).max()):
+            raise EncoderError(f"covariance: must be positive semidefinite (smallest eigenvalue {smallest:.3g})")
+        covariance.setflags(write=False)
+        return covariance
+
+    def observations(self, start: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+        """Phases (M,), targets (M, D) in the end-at-0 frame, covariances (M × (D, D))."""
+        noise = self.hyperparameters["observation_std"] ** 2 * np.eye(self.dim)
+        mode = self.hyperparameters["conditioning"]
+        phases, targets, covariances = [], [], []
+        if mode in ("start", "start_goal"):
+            phases.append(0.0), targets.append(start - goal), covariances.append(noise)
+        if mode == "start_goal":
+            phases.append(1.0), targets.append(np.zeros(self.dim)), covariances.append(noise)
+        for via in self.via_points:
+            phases.append(via.phase), targets.append(via.position - goal)
+            covariances.append(noise if via.covariance is None else via.covariance)
+        return np.array(phases), np.array(targets).reshape(len(phases), self.dim), covariances
+
+    def weight_distribution(
+        self, start: Sequence[float] | np.ndarray | None = None, goal: Sequence[float] | np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Conditioned (μ', Σ') of the stacked weights (end-at-0 frame) for ``start`` and ``goal``
+        (defaults: the first training demonstration's)."""
+        start = self.demos.starts[0] if start is None else self._point("start", start)
+        goal = self.demos.goals[0] if goal is None else self._point("goal", goal)
+        phases, targets, covariances = self.observations(start, goal)
+        mean, covariance = self.weight_mean, self.weight_covariance
+        if phases.size == 0:
+            return mean.copy(), covariance.copy()
+        observation = self.encoder.basis(phases)  # (M, K)
+        # H (MD, DK): row m·D + d holds φ(z_m) in the columns of dimension d.
+        count, size = phases.size, self.dim * self.num_kernels
+        stacked = np.zeros((count, self.dim, self.dim, self.num_kernels))
+        stacked[:, np.arange(self.dim), np.arange(self.dim), :] = observation[:, None, :]
+        h = stacked.reshape(count * self.dim, size)
+        noise = np.zeros((count * self.dim, count * self.dim))
+        for index, block in enumerate(covariances):
+            noise[index * self.dim:(index + 1) * self.dim, index * self.dim:(index + 1) * self.dim] = block
+        cross = covariance @ h.T  # Σ Hᵀ (DK, MD)
+        innovation = noise + h @ cross
+        try:
+            gain = np.linalg.solve(innovation, cross.T).T  # L = Σ Hᵀ S⁻¹
+        except np.linalg.LinAlgError:
+            raise EncoderError(
+                "condition: the observations are contradictory or redundant (singular innovation); "
+                "give the via-points a covariance or distinct phases"
+            ) from None
+        conditioned_mean = mean + gain @ (targets.reshape(-1) - h @ mean)
+        keep = np.eye(size) - gain @ h
+        conditioned = keep @ covariance @ keep.T + gain @ noise @ gain.T
+        return conditioned_mean, 0.5 * (conditioned + conditioned.T)
+
+    # ------------------------------------------------------------------ generation
+    def _phase(self, t: np.ndarray) -> np.ndarray:
+        return (t - t[0]) / (t[-1] - t[0])
+
+    def _generate(self, start: np.ndarray, goal: np.ndarray, t: np.ndarray) -> Trajectory:
+        mean, covariance = self.weight_distribution(start, goal)
+        basis = self.encoder.basis(self._phase(t))  # (N, K)
+        positions = basis @ mean.reshape(self.dim, self.num_kernels).T + goal
+        factor = psd_factor(covariance).reshape(self.dim, self.num_kernels, -1)  # (D, K, R)
+        projected = np.einsum("nk,dkr->ndr", basis, factor)  # Ψ(z_n) F
+        return Trajectory(t, positions, np.einsum("ndr,ner->nde", projected, projected))
+
+    def sample(
+        self,
+        count: int,
+        *,
+        seed: int | np.random.Generator | None = None,
+        start: Sequence[float] | np.ndarray | None = None,
+        goal: Sequence[float] | np.ndarray | None = None,
+        num_samples: int | None = None,
+        duration: float | None = None,
+    ) -> list[Trajectory]:
+        """``count`` trajectories drawn from the conditioned distribution (same timing rules
+        as ``generate``); reproducible for a fixed ``seed``."""
+        if isinstance(count, (bool, np.bool_)) or not isinstance(count, (int, np.integer)) or count < 1:
+            raise EncoderError(f"count: expected a positive integer, got {count!r}")
+        reconstruct = start is None and goal is None
+        start_point = self.demos.starts[0] if start is None else self._point("start", start)
+        goal_point = self.demos.goals[0] if goal is None else self._point("goal", goal)
+        t = self.sample_times(num_samples=num_samples, duration=duration, reconstruct=reconstruct)
+        mean, covariance = self.weight_distribution(start_point, goal_point)
+        rng = np.random.default_rng(seed)
+        draws = mean + rng.standard_normal((int(count), mean.size)) @ psd_factor(covariance).T  # (S, DK)
+        basis = self.encoder.basis(self._phase(t))
+        positions = np.einsum("nk,sdk->snd", basis, draws.reshape(int(count), self.dim, self.num_kernels))
+        return [Trajectory(t, p + goal_point) for p in positions]
+
+    # ------------------------------------------------------------------ persistence
+    def _state(self) -> dict[str, Any]:
+        return {
+            "weight_mean": encode_array(self.weight_mean),
+            "weight_covariance": encode_array(self.weight_covariance),
+            "via_points": [via.to_state() for via in self.via_points],
+        }
+
+    @classmethod
+    def _from_state(cls, encoder: Encoder, demos: DemoSummary, state: Mapping[str, Any]) -> "ProMPModel":
+        for key in ("weight_mean", "weight_covariance", "via_points"):
+            if key not in state:
+                raise EncoderError(f"state: missing field {key!r}")
+        vias = [ViaPoint.from_state(v, f"state.via_points[{i}]") for i, v in enumerate(state["via_points"])]
+        model = cls(encoder, demos, decode_array(state["weight_mean"], "state.weight_mean"),
+                    decode_array(state["weight_covariance"], "state.weight_covariance"))
+        for index, via in enumerate(vias):
+            name = f"state.via_points[{index}]"
+            if not 0.0 <= via.phase <= 1.0 or via.position.shape != (model.dim,):
+                raise EncoderError(f"{name}: phase must lie in [0, 1] and position have {model.dim} values")
+            if via.covariance is not None and via.covariance.shape != (model.dim, model.dim):
+                raise EncoderError(f"{name}.covariance: expected shape ({model.dim}, {model.dim})")
+        return cls(encoder, demos, model.weight_mean, model.weight_covariance, vias)
