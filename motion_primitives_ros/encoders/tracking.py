@@ -26,7 +26,7 @@ import numpy as np
 from numpy.polynomial import chebyshev
 
 #: Chebyshev degree used to represent a sampled mean before tracking it.
-SAMPLED_DEGREE = 24
+SAMPLED_DEGREE = 16  # 24 loses the boundaries (mm) to cancellation in the particular solution
 
 
 @dataclass(frozen=True)
