@@ -1,0 +1,398 @@
+"""Reading demonstrations from bags (DESIGN §5) with rosbags, without ROS.
+
+Accepted bags: a rosbag2 folder (metadata.yaml with SQLite3 or MCAP storage) or a bare
+``.mcap`` / ``.db3`` file. Accepted sources, per topic:
+
+- ``motion_primitives_ros/msg/Demonstration``: one message per demonstration, labels
+  included; Cartesian (``path``) or joint space (``trajectory``);
+- ``nav_msgs/msg/Path``: one message per demonstration; sample times are the pose stamps;
+- ``geometry_msgs/msg/PoseStamped``, ``geometry_msgs/msg/PointStamped``,
+  ``sensor_msgs/msg/JointState``: continuous streams split by a :class:`Segmentation`.
+
+Messages are streamed: one message is decoded at a time, and a stream keeps only its
+stamps and positions (compact arrays) until it is split. Every problem raises a
+:class:`BagError` naming the path, the topic and the message type.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Collection, Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..trajectory import Trajectory, TrajectoryError
+from .cdr import StampedPointLayout, stamped_point_layout
+from .model import (
+    DEMONSTRATION, JOINT_STATE, PATH, POINT_STAMPED, POSE_STAMPED, STREAM_TYPES, SUPPORTED_TYPES, BagError,
+    LabeledDemonstration, typestore,
+)
+from .segmentation import Segmentation, split_at_markers, split_at_pauses
+
+DEMONSTRATIONS_TOPIC = "/demonstrations"
+MARKER_TYPES = ("std_msgs/msg/Bool", "std_msgs/msg/String")
+_NS = 1_000_000_000
+
+
+def _progress(total: int, enabled: bool, description: str):
+    from tqdm import tqdm
+
+    return tqdm(total=total, disable=not enabled, unit="msg", desc=description, leave=False)
+
+
+@contextmanager
+def open_bag(path: str | Path) -> Iterator[Any]:
+    """An open rosbags ``AnyReader`` for ``path``, with every failure as a :class:`BagError`."""
+    from rosbags.highlevel import AnyReader, AnyReaderError
+
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f"{path}: no such file or folder")
+    if path.is_dir() and not (path / "metadata.yaml").is_file():
+        raise BagError(f"{path}: not a bag (a rosbag2 folder has a metadata.yaml)")
+    if path.is_file() and path.suffix not in (".mcap", ".db3"):
+        raise BagError(f"{path}: not a bag (expected a rosbag2 folder, a .mcap or a .db3 file)")
+    try:
+        reader = AnyReader([path], default_typestore=typestore())
+        reader.open()
+    except BagError:
+        raise
+    except (AnyReaderError, Exception) as exc:  # rosbags raises many kinds on damaged files
+        raise BagError(f"{path}: corrupt or truncated bag ({type(exc).__name__}: {exc})") from None
+    try:
+        yield reader
+    finally:
+        reader.close()
+
+
+def list_topics(path: str | Path) -> dict[str, str]:
+    """Topic → message type of every topic in the bag at ``path``."""
+    with open_bag(path) as reader:
+        return {connection.topic: connection.msgtype for connection in reader.connections}
+
+
+def _messages(reader: Any, path: Path, connections: list, description: str, progress: bool) -> Iterator[tuple[Any, int, bytes]]:
+    total = sum(connection.msgcount for connection in connections)
+    with _progress(total, progress, description) as bar:
+        iterator = reader.messages(connections=connections)
+        while True:
+            try:
+                item = next(iterator)
+            except StopIteration:
+                return
+            except Exception as exc:
+                topics = ", ".join(sorted({c.topic for c in connections}))
+                raise BagError(
+                    f"{path}: corrupt or truncated bag while reading {topics} ({type(exc).__name__}: {exc})"
+                ) from None
+            bar.update(1)
+            yield item
+
+
+def _decode(reader: Any, path: Path, topic: str, msgtype: str, index: int, data: bytes) -> Any:
+    try:
+        return reader.deserialize(data, msgtype)
+    except Exception as exc:
+        raise BagError(f"{path}: topic {topic} ({msgtype}) message {index} does not decode ({exc})") from None
+
+
+def _stamp_ns(stamp: Any) -> int:
+    return int(stamp.sec) * _NS + int(stamp.nanosec)
+
+
+def _slug(topic: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", topic.strip("/")) or "topic"
+
+
+def _choose_topics(path: Path, available: dict[str, str], topics: Sequence[str] | str | None) -> list[str]:
+    listing = ", ".join(f"{name} ({kind})" for name, kind in sorted(available.items())) or "none"
+    if topics is None:
+        if available.get(DEMONSTRATIONS_TOPIC) in SUPPORTED_TYPES:
+            return [DEMONSTRATIONS_TOPIC]
+        candidates = sorted(
+            (SUPPORTED_TYPES.index(kind), name) for name, kind in available.items() if kind in SUPPORTED_TYPES
+        )
+        if not candidates:
+            raise BagError(
+                f"{path}: no topic of a supported type ({', '.join(SUPPORTED_TYPES)}); topics: {listing}"
+            )
+        return [candidates[0][1]]
+    if isinstance(topics, str):
+        topics = [topics]
+    chosen = list(dict.fromkeys(topics))
+    if not chosen:
+        raise BagError(f"{path}: topics: an empty list; give None to auto-detect or one of: {listing}")
+    for topic in chosen:
+        if topic not in available:
+            raise BagError(f"{path}: unknown topic {topic!r}; topics: {listing}")
+        if available[topic] not in SUPPORTED_TYPES:
+            raise BagError(
+                f"{path}: topic {topic} has unsupported type {available[topic]}; "
+                f"supported: {', '.join(SUPPORTED_TYPES)}"
+            )
+    return chosen
+
+
+class _Selection:
+    """The action / participant / id filters, applied before a trajectory is built."""
+
+    def __init__(self, action: str | None, participant: str | None, ids: Collection[str] | None) -> None:
+        self.action, self.participant = action, participant
+        self.ids = None if ids is None else set(ids)
+        self.found: set[str] = set()
+
+    def wants(self, demo_id: str, action: str, participant: str) -> bool:
+        if self.action is not None and action != self.action:
+            return False
+        if self.participant is not None and participant != self.participant:
+            return False
+        if self.ids is not None and demo_id not in self.ids:
+            return False
+        self.found.add(demo_id)
+        return True
+
+    def describe(self) -> str:
+        parts = [f"{name}={value!r}" for name, value in
+                 (("action", self.action), ("participant", self.participant)) if value is not None]
+        if self.ids is not None:
+            parts.append(f"ids={sorted(self.ids)[:5]}{'…' if len(self.ids) > 5 else ''}")
+        return ", ".join(parts) or "no filter"
+
+
+def _trajectory(where: str, t: np.ndarray, positions: np.ndarray) -> Trajectory:
+    try:
+        return Trajectory(t, positions)
+    except TrajectoryError as exc:
+        raise BagError(f"{where}: {exc}") from None
+
+
+def _from_demonstration(msg: Any, where: str) -> LabeledDemonstration:
+    poses, points = msg.path.poses, msg.trajectory.points
+    if poses and points:
+        raise BagError(f"{where}: both path and trajectory carry samples; exactly one may")
+    if not poses and not points:
+        raise BagError(f"{where}: neither path nor trajectory carries samples")
+    header_ns = _stamp_ns(msg.header.stamp)
+    frame_id = msg.header.frame_id
+    if poses:
+        stamps = np.array([_stamp_ns(pose.header.stamp) for pose in poses], dtype=np.int64)
+        positions = np.array([(p.pose.position.x, p.pose.position.y, p.pose.position.z) for p in poses])
+        stamp_ns = header_ns or int(stamps[0])
+        joint_names: tuple[str, ...] = ()
+        frame_id = frame_id or msg.path.header.frame_id
+    else:
+        joint_names = tuple(msg.trajectory.joint_names)
+        for index, point in enumerate(points):
+            if len(point.positions) != len(joint_names):
+                raise BagError(
+                    f"{where}: trajectory point {index} has {len(point.positions)} positions "
+                    f"for {len(joint_names)} joint names"
+                )
+        stamps = np.array([_stamp_ns(point.time_from_start) for point in points], dtype=np.int64)
+        positions = np.array([point.positions for point in points], dtype=np.float64).reshape(len(points), -1)
+        stamp_ns = header_ns or _stamp_ns(msg.trajectory.header.stamp)
+        stamps = stamps + stamp_ns
+        frame_id = frame_id or msg.trajectory.header.frame_id
+    trajectory = _trajectory(where, (stamps - stamp_ns) / 1e9, positions)
+    try:
+        return LabeledDemonstration(
+            id=msg.id, action=msg.action, participant=msg.participant, start_label=msg.start_label,
+            target_label=msg.target_label, target_object=msg.target_object, repetition=int(msg.repetition),
+            frame_id=frame_id, joint_names=joint_names, trajectory=trajectory, stamp_ns=stamp_ns,
+        )
+    except BagError as exc:
+        raise BagError(f"{where}: {exc}") from None
+
+
+def _from_path(msg: Any, where: str, demo_id: str) -> LabeledDemonstration:
+    if not msg.poses:
+        raise BagError(f"{where}: the path has no poses")
+    stamps = np.array([_stamp_ns(pose.header.stamp) for pose in msg.poses], dtype=np.int64)
+    positions = np.array([(p.pose.position.x, p.pose.position.y, p.pose.position.z) for p in msg.poses])
+    trajectory = _trajectory(where + " (pose stamps are the sample times)", (stamps - stamps[0]) / 1e9, positions)
+    return LabeledDemonstration(
+        id=demo_id, action="", participant="", start_label="", target_label="", target_object="", repetition=0,
+        frame_id=msg.header.frame_id or msg.poses[0].header.frame_id, joint_names=(), trajectory=trajectory,
+        stamp_ns=int(stamps[0]),
+    )
+
+
+class _Stream:
+    """Stamps and positions of one continuous topic, gathered compactly."""
+
+    def __init__(self, where: str, msgtype: str) -> None:
+        self.where, self.msgtype = where, msgtype
+        self.stamps: list[int] = []
+        self.rows: list[np.ndarray] = []       # fast path: raw messages of one layout
+        self.positions: list[Any] = []
+        self.frame_id = ""
+        self.joint_names: tuple[str, ...] = ()
+        self.layout: StampedPointLayout | None = None
+        self.raw: list[bytes] = []
+
+    def add(self, decode, log_ns: int, data: bytes) -> None:
+        if self.layout is not None and self.layout.matches(data):
+            self.raw.append(bytes(data))
+            self.stamps.append(-1)             # filled from the raw bytes in finish()
+            self.positions.append(None)
+            return
+        msg = decode()
+        stamp = _stamp_ns(msg.header.stamp) or log_ns
+        if self.msgtype == JOINT_STATE:
+            names = tuple(msg.name)
+            if not self.stamps:
+                self.joint_names = names
+            if names != self.joint_names:
+                lookup = dict(zip(names, msg.position))
+                missing = [name for name in self.joint_names if name not in lookup]
+                if missing or len(msg.position) != len(names):
+                    raise BagError(
+                        f"{self.where} message {len(self.stamps)}: joint names {list(names)} "
+                        f"do not cover {list(self.joint_names)} of the first message"
+                    )
+                position = [lookup[name] for name in self.joint_names]
+            else:
+                if len(msg.position) != len(names):
+                    raise BagError(
+                        f"{self.where} message {len(self.stamps)}: {len(msg.position)} positions "
+                        f"for {len(names)} joint names"
+                    )
+                position = list(msg.position)
+        else:
+            point = msg.pose.position if self.msgtype == POSE_STAMPED else msg.point
+            position = [point.x, point.y, point.z]
+            if not self.stamps:
+                self.frame_id = msg.header.frame_id
+                self.layout = stamped_point_layout(self.msgtype, self.frame_id)
+        self.stamps.append(stamp)
+        self.positions.append(position)
+
+    def finish(self) -> tuple[np.ndarray, np.ndarray]:
+        stamps = np.array(self.stamps, dtype=np.int64)
+        width = len(self.joint_names) if self.msgtype == JOINT_STATE else 3
+        positions = np.empty((len(self.stamps), width))
+        fast = stamps < 0
+        if fast.any():
+            assert self.layout is not None
+            rows = np.frombuffer(b"".join(self.raw), dtype=np.uint8).reshape(-1, self.layout.size)
+            stamps[fast], positions[fast] = self.layout.unpack(rows)
+        for index in np.flatnonzero(~fast):
+            positions[index] = self.positions[index]
+        self.raw.clear()
+        self.positions.clear()
+        if positions.size and not np.all(np.isfinite(positions)):
+            sample = int(np.argwhere(~np.isfinite(positions))[0][0])
+            raise BagError(f"{self.where}: NaN or inf position in message {sample}")
+        steps = np.diff(stamps)
+        if np.any(steps <= 0):
+            index = int(np.argmax(steps <= 0)) + 1
+            kind = "duplicate stamp" if steps[index - 1] == 0 else "stamp earlier than the previous one"
+            raise BagError(
+                f"{self.where}: non-monotonic stamps: message {index} has a {kind} "
+                f"({stamps[index]} ns after {stamps[index - 1]} ns)"
+            )
+        return stamps, positions
+
+
+def read_demonstrations(
+    path: str | Path,
+    topics: Sequence[str] | str | None = None,
+    *,
+    action: str | None = None,
+    participant: str | None = None,
+    ids: Collection[str] | None = None,
+    segmentation: Segmentation | None = None,
+    progress: bool = False,
+) -> list[LabeledDemonstration]:
+    """The demonstrations in the bag at ``path``, in recording order.
+
+    ``topics`` None auto-detects: ``/demonstrations`` if present, else the first topic of
+    a supported type (preferring Demonstration, Path, PoseStamped, PointStamped,
+    JointState, in that order, then by name). Streams are split by ``segmentation``
+    (default :class:`Segmentation()`). ``action``, ``participant`` and ``ids`` select
+    demonstrations; a selection that matches nothing, or ids that are not in the bag,
+    raise a :class:`BagError`. ``progress`` shows a tqdm bar over the messages.
+    """
+    path = Path(path)
+    segmentation = Segmentation() if segmentation is None else segmentation
+    selection = _Selection(action, participant, ids)
+    demos: list[LabeledDemonstration] = []
+    with open_bag(path) as reader:
+        available = {c.topic: c.msgtype for c in reader.connections}
+        chosen = _choose_topics(path, available, topics)
+        for topic in chosen:
+            msgtype = available[topic]
+            connections = [c for c in reader.connections if c.topic == topic]
+            if msgtype in STREAM_TYPES:
+                demos.extend(_read_stream(reader, path, topic, msgtype, connections, available,
+                                          segmentation, selection, progress))
+                continue
+            for index, (connection, _, data) in enumerate(_messages(reader, path, connections, topic, progress)):
+                where = f"{path}: topic {topic} ({msgtype}) message {index}"
+                msg = _decode(reader, path, topic, msgtype, index, data)
+                if msgtype == DEMONSTRATION:
+                    if selection.wants(msg.id, msg.action, msg.participant):
+                        demos.append(_from_demonstration(msg, f"{where} (id {msg.id!r})"))
+                else:
+                    demo_id = f"{_slug(topic)}_{index:04d}"
+                    if selection.wants(demo_id, "", ""):
+                        demos.append(_from_path(msg, where, demo_id))
+    if selection.ids is not None and selection.ids - selection.found:
+        missing = sorted(selection.ids - selection.found)
+        raise BagError(f"{path}: ids not in {', '.join(chosen)} (or filtered out): {missing[:10]}")
+    if not demos:
+        raise BagError(f"{path}: empty selection: no demonstration on {', '.join(chosen)} matches {selection.describe()}")
+    return demos
+
+
+def _read_stream(
+    reader: Any, path: Path, topic: str, msgtype: str, connections: list, available: dict[str, str],
+    segmentation: Segmentation, selection: _Selection, progress: bool,
+) -> list[LabeledDemonstration]:
+    where = f"{path}: topic {topic} ({msgtype})"
+    stream = _Stream(where, msgtype)
+    markers: list[tuple[int, bool, str]] = []
+    marker_topic = segmentation.topic
+    wanted = list(connections)
+    if marker_topic is not None:
+        if marker_topic not in available:
+            raise BagError(f"{path}: unknown segmentation topic {marker_topic!r}; topics: {', '.join(sorted(available))}")
+        if available[marker_topic] not in MARKER_TYPES:
+            raise BagError(
+                f"{path}: segmentation topic {marker_topic} has unsupported type {available[marker_topic]}; "
+                f"supported: {', '.join(MARKER_TYPES)}"
+            )
+        wanted += [c for c in reader.connections if c.topic == marker_topic]
+    counts: dict[str, int] = {}
+    for connection, log_ns, data in _messages(reader, path, wanted, topic, progress):
+        index = counts.get(connection.topic, 0)
+        counts[connection.topic] = index + 1
+        if connection.topic == marker_topic:
+            msg = _decode(reader, path, connection.topic, connection.msgtype, index, data)
+            if connection.msgtype == "std_msgs/msg/Bool":
+                markers.append((log_ns, bool(msg.data), ""))
+            else:
+                markers.append((log_ns, bool(msg.data), str(msg.data)))
+            continue
+        stream.add(lambda: _decode(reader, path, topic, msgtype, index, data), log_ns, data)
+    stamps, positions = stream.finish()
+    if marker_topic is not None:
+        ranges = split_at_markers(stamps, markers, segmentation.min_length)
+    else:
+        ranges = [(first, last, "") for first, last in split_at_pauses(stamps / 1e9, positions, segmentation)]
+    demos = []
+    for number, (first, last, label) in enumerate(ranges):
+        demo_id = f"{_slug(topic)}_seg{number:04d}"
+        if not selection.wants(demo_id, label, ""):
+            continue
+        t = (stamps[first:last] - stamps[first]) / 1e9
+        demos.append(LabeledDemonstration(
+            id=demo_id, action=label, participant="", start_label="", target_label="", target_object="",
+            repetition=0, frame_id=stream.frame_id, joint_names=stream.joint_names,
+            trajectory=_trajectory(f"{where} segment {number}", t, positions[first:last]),
+            stamp_ns=int(stamps[first]),
+        ))
+    return demos
