@@ -7,12 +7,16 @@ from typing import Any, Mapping
 from .base import MODEL_FORMAT, MODEL_FORMAT_VERSION, DemoSummary, Encoder, EncoderError, Model
 from .dmp import DMPEncoder, DMPModel
 from .ocp import OCPEncoder, OCPModel
+from .tbgmr import TBGMREncoder, TBGMRModel
+from .tpgmm import TPGMMEncoder, TPGMMModel
 from .promp import ProMPEncoder, ProMPModel
 
 #: name → (encoder class, model class). Other frameworks register here as they land.
 ENCODERS: dict[str, tuple[type[Encoder], type[Model]]] = {
     "dmp": (DMPEncoder, DMPModel),
     "ocp": (OCPEncoder, OCPModel),
+    "tbgmr": (TBGMREncoder, TBGMRModel),
+    "tpgmm": (TPGMMEncoder, TPGMMModel),
     "promp": (ProMPEncoder, ProMPModel),
 }
 

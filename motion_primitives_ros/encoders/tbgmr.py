@@ -1,0 +1,186 @@
+"""Time-based Gaussian Mixture Regression (Calinon 2016; paper §3.B "Time based GMR";
+DESIGN §4.3).
+
+A GMM over ξ = (s, x) with K components and D + 1 dimensions — phase s = (t − t0)/T ∈
+[0, 1] and the D positions — is fitted by EM (:mod:`.gmm`) from K equal time slices, with
+the regularization ε added to every covariance diagonal after each M-step. Retrieval is
+GMR of x given s: the conditional mean is the trajectory, the conditional covariance
+(N, D, D) is returned as ``Trajectory.covariances``.
+
+Units of ε: time is normalized to the phase s, so ε has the same meaning for a 0.6 s and
+a 1.3 s movement; positions stay in metres. ε is thus in m² on the position diagonal and
+in (phase)² on the time diagonal (one value for all D + 1 diagonals, as in the paper). A
+time slice of width 1/K has a phase variance of about 1/(12 K²) ≈ 7e-4 at K = 11, so the
+defaults (≤ 1e-4) regularize mainly the positions: ε = 1e-6 keeps every component at
+least 1 mm wide in each position direction.
+
+Default ε (``regularization=None``): the paper's choice (appendix "tbGMR") — the largest
+ε from a scan over [1e-7, 1e-2] whose reconstructions are smooth enough (the kernel
+oscillation in the velocity spectrum below 20 % of the fundamental, see
+:func:`kernel_oscillation_ratio`) with a median end-point error below 5 mm; where no ε
+meets both (small K), the largest ε meeting the end-point bound. The table
+:data:`DEFAULT_REGULARIZATION` was derived on ``synthetic.human_like_set`` by
+``bench/bench_gmm.py --derive`` (see there for the figures); K outside the table uses the
+nearest tabulated K.
+
+Parameters (paper eq. n_GMM with D + 1 dimensions): K means of D + 1, K symmetric
+covariances of (D + 1)(D + 2)/2 and K − 1 free priors,
+
+    n_tbGMR = K ((D + 1)(D + 4)/2 + 1) − 1        (D = 3: 15 K − 1).
+
+tbGMR does not generalize: ``generate(start, goal)`` reproduces the encoded shape over
+the requested duration, and only ``exact_boundaries=True`` moves its ends onto the
+commanded start and goal (the shared boundary-exact LQR of :mod:`.tracking`).
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, Mapping, Sequence
+
+import numpy as np
+from scipy import signal
+
+from ..trajectory import Trajectory
+from .base import DemoSummary, Encoder, EncoderError, Hyperparameter, Model, check_demos
+from .batch import DemoBatch
+from .gmm import GaussianMixture, fit_gmm_batch, gmr, time_based_labels
+
+#: Default ε per K (m² / phase², see the module docstring), from ``bench/bench_gmm.py --derive``.
+DEFAULT_REGULARIZATION: Mapping[int, float] = {
+    3: 1e-4, 4: 1e-4, 5: 1e-4, 6: 1e-4, 7: 1e-4, 8: 1e-4, 9: 1e-4, 10: 1e-4, 11: 1e-4,
+}
+
+#: The paper's smoothness threshold: kernel oscillation below 20 % of the fundamental.
+OSCILLATION_THRESHOLD = 0.2
+
+
+def default_regularization(num_kernels: int) -> float:
+    """The tabulated ε for K, or that of the nearest tabulated K."""
+    nearest = min(DEFAULT_REGULARIZATION, key=lambda k: (abs(k - num_kernels), k))
+    return float(DEFAULT_REGULARIZATION[nearest])
+
+
+EM_SPECS: Mapping[str, Hyperparameter] = {
+    "max_iterations": Hyperparameter(100, "most EM iterations", minimum=1, maximum=10_000),
+    "tolerance": Hyperparameter(1e-6, "EM stops at this relative log-likelihood change", minimum=0.0, maximum=1.0),
+}
+
+
+# ---------------------------------------------------------------------- smoothness measures
+def speed_profile(trajectory: Trajectory) -> np.ndarray:
+    """‖ẋ‖ at every sample (finite differences)."""
+    return np.linalg.norm(trajectory.velocities(), axis=1)
+
+
+def kernel_oscillation_ratio(trajectory: Trajectory, num_kernels: int) -> float:
+    """The paper's smoothness measure: |FFT of the speed| at K cycles per movement over
+    its value at the fundamental (1 cycle per movement).
+
+    K Gaussians leave about K ripples in the velocity profile (paper appendix), i.e. a
+    component at K / T; the bell-shaped speed of a human point-to-point movement has its
+    fundamental at 1 / T. The paper calls a reconstruction smooth enough below 0.2.
+    """
+    spectrum = np.abs(np.fft.rfft(speed_profile(trajectory)))
+    if num_kernels >= spectrum.size:
+        raise EncoderError(f"num_kernels: {num_kernels} cycles need more than {trajectory.num_samples} samples")
+    return float(spectrum[num_kernels] / spectrum[1])
+
+
+def count_velocity_oscillations(trajectory: Trajectory, relative_prominence: float = 0.01) -> int:
+    """Local maxima of the speed beyond the first (a bell-shaped profile has 0), counting
+    peaks whose prominence exceeds ``relative_prominence`` times the peak speed."""
+    speed = speed_profile(trajectory)
+    peaks, _ = signal.find_peaks(np.concatenate([[0.0], speed, [0.0]]), prominence=relative_prominence * speed.max())
+    return max(int(peaks.size) - 1, 0)
+
+
+# ---------------------------------------------------------------------- encoder
+class TBGMREncoder(Encoder):
+    name = "tbgmr"
+    hyperparameter_specs: ClassVar[Mapping[str, Hyperparameter]] = {
+        "regularization": Hyperparameter(
+            None, "ε added to every covariance diagonal (m² for positions, phase² for time); "
+            "null: the per-K default table", minimum=0.0, maximum=1.0,
+        ),
+        **EM_SPECS,
+    }
+
+    @property
+    def regularization(self) -> float:
+        value = self.hyperparameters["regularization"]
+        return default_regularization(self.num_kernels) if value is None else float(value)
+
+    def fit(self, demos: Sequence[Trajectory]) -> "TBGMRModel":
+        """One GMM over the (phase, position) samples of all ``demos`` pooled."""
+        demos = check_demos(demos, self.min_samples, self.name)
+        batch = DemoBatch.of(demos)
+        samples = time_position_samples(batch)
+        dim = samples.shape[-1]
+        mixture = self._fit(
+            samples.reshape(1, -1, dim), batch.phase.reshape(1, -1), batch.mask.reshape(1, -1)
+        )[0]
+        return TBGMRModel(self, DemoSummary.of(demos), mixture)
+
+    def fit_each(self, demos: Sequence[Trajectory]) -> list["TBGMRModel"]:
+        """One model per demo, all B EM fits run as one batch."""
+        demos = check_demos(demos, self.min_samples, self.name)
+        batch = DemoBatch.of(demos)
+        mixtures = self._fit(time_position_samples(batch), batch.phase, batch.mask)
+        return [TBGMRModel(self, DemoSummary.of([demo]), mixture) for demo, mixture in zip(demos, mixtures)]
+
+    def _fit(self, samples: np.ndarray, phase: np.ndarray, mask: np.ndarray) -> list[GaussianMixture]:
+        return fit_gmm_batch(
+            samples,
+            time_based_labels(phase, self.num_kernels),
+            mask=mask,
+            regularization=self.regularization,
+            max_iterations=int(self.hyperparameters["max_iterations"]),
+            tolerance=self.hyperparameters["tolerance"],
+            num_components=self.num_kernels,
+        ).mixtures()
+
+
+def time_position_samples(batch: DemoBatch) -> np.ndarray:
+    """ξ = (s, x) for every sample of a batch: (B, N, 1 + D)."""
+    return np.concatenate([batch.phase[:, :, None], batch.positions], axis=2)
+
+
+def phase_of(t: np.ndarray) -> np.ndarray:
+    """s = (t − t0) / (t_end − t0) ∈ [0, 1]."""
+    t = np.asarray(t, dtype=np.float64)
+    return (t - t[0]) / (t[-1] - t[0])
+
+
+# ---------------------------------------------------------------------- model
+class TBGMRModel(Model):
+    """A GMM over (phase, position); GMR gives the mean and covariance of x given s."""
+
+    encoder: TBGMREncoder
+
+    def __init__(self, encoder: TBGMREncoder, demos: DemoSummary, mixture: GaussianMixture) -> None:
+        super().__init__(encoder, demos)
+        expected = (encoder.num_kernels, demos.dim + 1)
+        if (mixture.num_components, mixture.dim) != expected:
+            raise EncoderError(
+                f"state.mixture: expected {expected[0]} components over {expected[1]} dimensions, "
+                f"got {mixture.num_components} over {mixture.dim}"
+            )
+        self.mixture = mixture
+
+    @property
+    def num_parameters(self) -> int:
+        """K ((D + 1)(D + 4)/2 + 1) − 1; 15 K − 1 for D = 3 (paper)."""
+        return self.mixture.num_parameters
+
+    def _generate(self, start: np.ndarray, goal: np.ndarray, t: np.ndarray) -> Trajectory:
+        mean, covariance = gmr(self.mixture, phase_of(t)[:, None], [0], range(1, self.dim + 1))
+        return Trajectory(t, mean, covariance)
+
+    def _state(self) -> dict[str, Any]:
+        return {"mixture": self.mixture.to_state(), "regularization": self.encoder.regularization}
+
+    @classmethod
+    def _from_state(cls, encoder: Encoder, demos: DemoSummary, state: Mapping[str, Any]) -> "TBGMRModel":
+        if "mixture" not in state:
+            raise EncoderError("state: missing field 'mixture'")
+        return cls(encoder, demos, GaussianMixture.from_state(state["mixture"], "state.mixture"))
