@@ -1,0 +1,137 @@
+"""``motion-primitives evaluate BAG --out DIR``: the paper's protocol on a dataset bag."""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import os
+import time
+from pathlib import Path
+from typing import Sequence
+
+from ..bags import read_demonstrations
+from ..bags.model import LabeledDemonstration
+from ..encoders import ENCODERS
+from . import protocol
+from .report import render_markdown, summarize_results
+from .runner import (GENERALIZATION, ModelSpec, Task, applicable_scenarios, cases_for, default_specs, run_tasks,
+                     write_json_atomically)
+
+QUICK_KERNELS = (3, 7, 11)
+PROTOCOL_PARTS = {"reconstruction": ("reconstruction",), "few": ("interpolation", "extrapolation", "leave_one_out"),
+                  "many": ("many", "leave_one_out")}
+
+
+def parse_kernels(text: str) -> tuple[int, ...]:
+    """``"3-11"``, ``"3,7,11"`` or a mix → sorted kernel counts."""
+    kernels: set[int] = set()
+    try:
+        for part in text.split(","):
+            low, _, high = part.partition("-")
+            kernels.update(range(int(low), int(high or low) + 1))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--kernels: {text!r} is not like 3-11 or 3,7,11") from None
+    if not kernels or min(kernels) < 1:
+        raise argparse.ArgumentTypeError(f"--kernels: {text!r} names no positive kernel count")
+    return tuple(sorted(kernels))
+
+
+def _csv(text: str) -> tuple[str, ...]:
+    return tuple(part.strip() for part in text.split(",") if part.strip())
+
+
+def load_demonstrations(path: str, participants: tuple[str, ...] | None) -> list[LabeledDemonstration]:
+    demos = read_demonstrations(path)
+    return [d for d in demos if participants is None or d.participant in participants]
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "evaluate", help="the paper's evaluation protocol on a dataset bag",
+        description="Replay a dataset bag and report every model's errors against the human movements "
+                    "(results.json, report.md, PNG plots in --out).")
+    parser.add_argument("bag", help="dataset bag (rosbag2 folder or .mcap) with /demonstrations")
+    parser.add_argument("--out", required=True, type=Path, help="output folder (created; reruns resume)")
+    parser.add_argument("--models", type=_csv, default=None,
+                        help=f"comma-separated encoders (default: all of {','.join(sorted(ENCODERS))})")
+    parser.add_argument("--kernels", type=parse_kernels, default=None, help="K values, e.g. 3-11 (default) or 3,7,11")
+    parser.add_argument("--protocol", type=_csv, default=("reconstruction", "few", "many"),
+                        help="parts: reconstruction, few, many (default: all)")
+    parser.add_argument("--participants", type=_csv, default=None, help="comma-separated participant ids")
+    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
+    parser.add_argument("--quick", action="store_true", help="one participant, K in {3, 7, 11}: a few minutes")
+    parser.add_argument("--variants", action="store_true",
+                        help="also the appendix's DMP/OCP generalization variants (end-point, distance)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    unknown = [p for p in args.protocol if p not in PROTOCOL_PARTS]
+    if unknown:
+        raise ValueError(f"--protocol: {unknown[0]!r} is not one of {list(PROTOCOL_PARTS)}")
+    if args.jobs < 1:
+        raise ValueError(f"--jobs: {args.jobs} must be at least 1")
+    started = time.perf_counter()
+    demos = load_demonstrations(args.bag, args.participants)
+    if not demos:
+        raise ValueError(f"{args.bag}: no demonstrations for participants {list(args.participants or [])}")
+    participants = sorted({d.participant for d in demos})
+    if args.quick and not args.participants:
+        participants = participants[:1]
+        demos = [d for d in demos if d.participant in participants]
+    kernels = args.kernels or (QUICK_KERNELS if args.quick else tuple(range(3, 12)))
+    specs = default_specs(kernels, variants=args.variants)
+    if args.models:
+        unknown = [m for m in args.models if m not in ENCODERS]
+        if unknown:
+            raise ValueError(f"--models: {unknown[0]!r} is unknown; valid: {sorted(ENCODERS)}")
+        specs = [s for s in specs if s.encoder in args.models]
+    requested = [scenario for part in args.protocol for scenario in PROTOCOL_PARTS[part]]
+    scenarios = applicable_scenarios(demos, dict.fromkeys(requested))
+    results = evaluate(demos, specs, scenarios, participants, args.out, jobs=args.jobs,
+                       loader=functools.partial(load_demonstrations, args.bag, tuple(participants)),
+                       dataset_path=args.bag, plots=not args.no_plots)
+    elapsed = time.perf_counter() - started
+    print(f"evaluated {results['dataset']['movements']} movements of {len(participants)} participant(s) "
+          f"in {elapsed:.1f} s")
+    print(f"  {args.out / 'results.json'}\n  {args.out / 'report.md'}")
+    for png in sorted(args.out.glob("*.png")):
+        print(f"  {png}")
+    return 0
+
+
+def evaluate(demos: Sequence[LabeledDemonstration], specs: Sequence[ModelSpec], scenarios: Sequence[str],
+             participants: Sequence[str], out: Path, *, jobs: int = 1, loader=None, dataset_path: str = "",
+             plots: bool = True) -> dict:
+    """Run the protocol and write results.json, report.md and the figures into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    tasks = [Task(spec, k, participant, scenario)
+             for spec in specs for scenario in scenarios if scenario in spec.scenarios
+             for k in spec.kernels for participant in participants]
+    records = run_tasks(tasks, demos, out / "tasks", jobs=jobs, loader=loader)
+    variance = {}
+    for scenario in scenarios:
+        values = []
+        for participant in participants:
+            local = [d for d in demos if d.participant == participant]
+            values += protocol.human_variance_pairs(local, cases_for(local, scenario, "dmp"))
+        variance[scenario] = values
+    dataset = {"path": str(dataset_path), "movements": len(demos), "participants": list(participants),
+               "actions": sorted({d.action for d in demos})}
+    results = summarize_results(records, dataset, variance)
+    write_json_atomically(out / "results.json", results)
+    report = render_markdown(results)
+    temporary = out / ".report.md.tmp"
+    temporary.write_text(report, encoding="utf-8")
+    os.replace(temporary, out / "report.md")
+    if plots:
+        from .plots import error_plots, example_plot
+
+        error_plots(results, out)
+        models = [s.encoder for s in specs if "reconstruction" in s.scenarios and not s.label]
+        example_plot(demos[0], models, sorted({3, 6, 11} & set(specs[0].kernels)) or list(specs[0].kernels)[:3], out)
+    return results
+
+
+__all__ = ["GENERALIZATION", "evaluate", "parse_kernels", "register"]

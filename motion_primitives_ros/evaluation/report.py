@@ -1,0 +1,164 @@
+"""From per-movement records to ``results.json`` (DESIGN §9) and ``report.md``.
+
+Statistics are medians with quartiles (the error distributions are skewed, paper §4.1.2);
+failed fits (a fit that raised, a SEDS optimization that failed the paper's success test,
+a SEDS* run that did not converge in time) are counted in ``failed`` and left out of the
+error statistics, as the paper does.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from ..metrics import summarize
+
+
+def _median(values: Iterable[float | None]) -> float | None:
+    finite = [v for v in values if v is not None and np.isfinite(v)]
+    return float(np.median(finite)) if finite else None
+
+
+def _group(records: Iterable[dict[str, Any]], keys: Sequence[str]) -> dict[tuple, list[dict[str, Any]]]:
+    groups: dict[tuple, list[dict[str, Any]]] = defaultdict(list)
+    for record in records:
+        groups[tuple(record[k] for k in keys)].append(record)
+    return dict(sorted(groups.items(), key=lambda item: tuple(str(x) if not isinstance(x, int) else f"{x:04d}" for x in item[0])))
+
+
+def _error_summary(group: list[dict[str, Any]]) -> dict[str, Any]:
+    ok = [r for r in group if not r["failed"]]
+    errors = summarize(r["rmse_m"] for r in ok)
+    return {
+        "n": len(group),
+        "failed": len(group) - len(ok),
+        "median_rmse_m": errors["median"] if ok else None,
+        "q1_rmse_m": errors["q1"] if ok else None,
+        "q3_rmse_m": errors["q3"] if ok else None,
+        "median_endpoint_error_m": _median(r["endpoint_error_m"] for r in ok),
+        "fit_time_median_s": _median(r["fit_time_s"] for r in group),
+        "generate_time_median_s": _median(r.get("generate_time_s") for r in group),
+    }
+
+
+def summarize_results(records: Sequence[dict[str, Any]], dataset: dict[str, Any],
+                      human_variance: dict[str, list[float]]) -> dict[str, Any]:
+    """The ``results.json`` document."""
+    reconstruction = []
+    for (model, kernels), group in _group([r for r in records if r["scenario"] == "reconstruction"],
+                                          ("model", "K")).items():
+        counts = [r["num_parameters"] for r in group if r["num_parameters"] is not None]
+        reconstruction.append({"model": model, "K": kernels, **_error_summary(group),
+                               "num_parameters": int(np.median(counts)) if counts else None})
+    generalization = []
+    for (scenario, model, kernels), group in _group([r for r in records if r["scenario"] != "reconstruction"],
+                                                    ("scenario", "model", "K")).items():
+        counts = [r["num_parameters"] for r in group if r["num_parameters"] is not None]
+        generalization.append({"scenario": scenario, "model": model, "K": kernels, **_error_summary(group),
+                               "num_parameters_median": float(np.median(counts)) if counts else None})
+    variance = []
+    for scenario, values in sorted(human_variance.items()):
+        s = summarize(values)
+        variance.append({"scenario": scenario, "n": s["n"], "median_m": s["median"] if s["n"] else None,
+                         "q1_m": s["q1"] if s["n"] else None, "q3_m": s["q3"] if s["n"] else None})
+    seds = []
+    seds_records = [r for r in records if r["model"] in ("seds", "seds*")]
+    for (scenario, kernels), group in _group(seds_records, ("scenario", "K")).items():
+        fits = {(r["target"], r.get("num_train"), r["demo_id"]): r for r in group if r["model"] == "seds"}
+        relaxed = [r for r in group if r["model"] == "seds*"]
+        seds.append({
+            "scenario": scenario, "K": kernels,
+            "optimization_success": float(np.mean([r["optimization_success"] for r in fits.values()])) if fits else None,
+            "endpoint_convergence_success": float(np.mean([bool(r.get("endpoint_converged")) for r in relaxed]))
+            if relaxed else None,
+        })
+    return {"dataset": dataset, "reconstruction": reconstruction, "generalization": generalization,
+            "human_variance": variance, "seds_convergence": seds}
+
+
+def _mm(value: float | None) -> str:
+    return "—" if value is None else f"{value * 1e3:.2f}"
+
+
+def _table(rows: list[dict[str, Any]], models: list[str], kernels: list[int], cell) -> list[str]:
+    lines = ["| model | " + " | ".join(f"K={k}" for k in kernels) + " |",
+             "|---|" + "---|" * len(kernels)]
+    index = {(r["model"], r["K"]): r for r in rows}
+    for model in models:
+        lines.append(f"| {model} | " + " | ".join(cell(index.get((model, k))) for k in kernels) + " |")
+    return lines
+
+
+def render_markdown(results: dict[str, Any]) -> str:
+    """The paper's tables: median d (quartiles) per model and K and scenario, end-point
+    errors, human variance, SEDS convergence and parameter counts."""
+    dataset = results["dataset"]
+    lines = [f"# Evaluation of `{dataset['path']}`", "",
+             f"{dataset['movements']} movements, {len(dataset['participants'])} participant(s), "
+             f"{len(dataset['actions'])} action(s). Errors in mm: median d (q1–q3); "
+             "failed fits are counted, not averaged.", ""]
+
+    def error_cell(row):
+        if row is None or row["median_rmse_m"] is None:
+            return "—" if row is None else f"failed {row['failed']}/{row['n']}"
+        failed = f" ⚠{row['failed']}" if row["failed"] else ""
+        return f"{_mm(row['median_rmse_m'])} ({_mm(row['q1_rmse_m'])}–{_mm(row['q3_rmse_m'])}){failed}"
+
+    def endpoint_cell(row):
+        return "—" if row is None else _mm(row["median_endpoint_error_m"])
+
+    variance = {v["scenario"]: v for v in results["human_variance"]}
+    sections = [("Reconstruction", results["reconstruction"], "reconstruction")]
+    scenarios = sorted({r["scenario"] for r in results["generalization"]},
+                       key=lambda s: ("interpolation", "extrapolation", "many", "leave_one_out").index(s)
+                       if s in ("interpolation", "extrapolation", "many", "leave_one_out") else 9)
+    for scenario in scenarios:
+        sections.append((f"Generalization: {scenario}", [r for r in results["generalization"] if r["scenario"] == scenario],
+                         scenario))
+    for title, rows, scenario in sections:
+        if not rows:
+            continue
+        models = list(dict.fromkeys(r["model"] for r in rows))
+        kernels = sorted({r["K"] for r in rows})
+        lines += [f"## {title}", ""]
+        if scenario in variance and variance[scenario]["median_m"] is not None:
+            v = variance[scenario]
+            lines += [f"Human variance d_h between repetitions of the test targets: "
+                      f"{_mm(v['median_m'])} mm ({_mm(v['q1_m'])}–{_mm(v['q3_m'])}), {v['n']} pairs.", ""]
+        lines += ["Median RMS error d:", ""] + _table(rows, models, kernels, error_cell) + [""]
+        lines += ["Median end-point error d_e (mm):", ""] + _table(rows, models, kernels, endpoint_cell) + [""]
+
+    if results["seds_convergence"]:
+        lines += ["## SEDS convergence", "", "| scenario | K | optimization success | end-point convergence (SEDS*) |",
+                  "|---|---|---|---|"]
+        for row in results["seds_convergence"]:
+            def pct(x):
+                return "—" if x is None else f"{100 * x:.0f} %"
+            lines.append(f"| {row['scenario']} | {row['K']} | {pct(row['optimization_success'])} | "
+                         f"{pct(row['endpoint_convergence_success'])} |")
+        lines.append("")
+
+    lines += ["## Free parameters", "", "Median per model (reconstruction; generalization models in parentheses).", ""]
+    gen_counts = defaultdict(list)
+    for row in results["generalization"]:
+        if row["num_parameters_median"] is not None:
+            gen_counts[(row["model"], row["K"])].append(row["num_parameters_median"])
+    rows = [{"model": r["model"], "K": r["K"], "count": r["num_parameters"]} for r in results["reconstruction"]]
+    seen = {(r["model"], r["K"]) for r in rows}
+    rows += [{"model": m, "K": k, "count": None} for (m, k) in gen_counts if (m, k) not in seen]
+    models = list(dict.fromkeys(r["model"] for r in rows))
+    kernels = sorted({r["K"] for r in rows})
+
+    def count_cell(row):
+        if row is None:
+            return "—"
+        general = gen_counts.get((row["model"], row["K"]))
+        text = "" if row["count"] is None else str(row["count"])
+        if general:
+            text += f" ({np.median(general):.0f})"
+        return text.strip() or "—"
+
+    lines += _table(rows, models, kernels, count_cell) + [""]
+    return "\n".join(lines)

@@ -1,0 +1,253 @@
+"""Running the protocol: fit, generate, compare — in parallel, restartable per task.
+
+A *task* is one (model, K, participant, scenario): every case of that participant in
+that scenario. Its per-movement records are written to ``DIR/tasks/<id>.json``
+atomically when it finishes, so an interrupted run restarts where it stopped and a
+finished task is never computed twice.
+
+Variants that share a fit are produced from the same model: ``+exact`` is the
+boundary-exact tracking of DESIGN §4.6 applied to the generated mean (what
+``make_encoder(..., exact_boundaries=True)`` does), ``seds*`` is SEDS integrated with
+relaxed time (success when within 5 mm of the goal and 72.5–138 % of the human's
+duration; its error is then the RMS after down-sampling the longer trajectory, as d_h).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+import numpy as np
+
+from ..bags.model import LabeledDemonstration
+from ..encoders import ENCODERS, make_encoder
+from ..encoders.tracking import track_samples
+from ..metrics import endpoint_error, human_variance, rmse
+from . import protocol
+
+RELAXED_DURATION_RANGE = (0.725, 1.38)
+CONVERGENCE_RADIUS_M = 0.005
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """One fit configuration and the output variants computed from each fit."""
+
+    encoder: str
+    kernels: tuple[int, ...]
+    scenarios: tuple[str, ...]
+    variants: tuple[str, ...] = ("plain",)
+    hyperparameters: dict[str, Any] = field(default_factory=dict)
+    label: str = ""
+
+    @property
+    def name(self) -> str:
+        return self.label or self.encoder
+
+    def variant_label(self, variant: str) -> str:
+        return {"plain": self.name, "exact": f"{self.name}+exact", "relaxed": f"{self.name}*"}[variant]
+
+
+ALL_KERNELS = tuple(range(3, 12))
+SEDS_KERNELS = tuple(range(3, 8))
+GENERALIZATION = ("interpolation", "extrapolation", "many", "leave_one_out")
+
+
+def default_specs(kernels: Sequence[int] = ALL_KERNELS, variants: bool = False) -> list[ModelSpec]:
+    """The paper's comparison: every framework in the scenarios it supports."""
+    kernels = tuple(kernels)
+    seds_kernels = tuple(k for k in kernels if k in SEDS_KERNELS) or (min(kernels),)
+    specs = [
+        ModelSpec("dmp", kernels, ("reconstruction",) + GENERALIZATION),
+        ModelSpec("ocp", kernels, ("reconstruction",) + GENERALIZATION),
+        ModelSpec("tbgmr", kernels, ("reconstruction",), ("plain", "exact")),
+        ModelSpec("tpgmm", kernels, GENERALIZATION, ("plain", "exact")),
+        ModelSpec("seds", seds_kernels, ("reconstruction",) + GENERALIZATION, ("plain", "relaxed")),
+        ModelSpec("promp", kernels, ("reconstruction",) + GENERALIZATION, ("plain", "exact")),
+    ]
+    if variants:  # the appendix's DMP/OCP generalization variants
+        for name in ("dmp", "ocp"):
+            for method in ("endpoint", "distance"):
+                specs.append(ModelSpec(name, kernels, GENERALIZATION, hyperparameters={"generalization": method},
+                                       label=f"{name}/{method}"))
+    return [spec for spec in specs if spec.encoder in ENCODERS]
+
+
+@dataclass(frozen=True)
+class Task:
+    spec: ModelSpec
+    kernels: int
+    participant: str
+    scenario: str
+
+    @property
+    def id(self) -> str:
+        text = json.dumps([asdict(self.spec), self.kernels, self.participant, self.scenario], sort_keys=True)
+        digest = hashlib.sha1(text.encode()).hexdigest()[:12]
+        return f"{self.scenario}-{self.spec.name.replace('/', '_')}-K{self.kernels}-{self.participant}-{digest}"
+
+
+def cases_for(demos: Sequence[LabeledDemonstration], scenario: str, encoder: str) -> list[protocol.Case]:
+    if scenario == "reconstruction":
+        return protocol.reconstruction_cases(demos)
+    if scenario in ("interpolation", "extrapolation"):
+        return [c for c in protocol.few_demo_cases(demos) if c.scenario == scenario]
+    if scenario == "many":
+        return protocol.many_demo_cases(demos, frames=encoder == "tpgmm")
+    if scenario == "leave_one_out":
+        return protocol.leave_one_out_cases(demos)
+    raise ValueError(f"scenario: {scenario!r} is not one of {list(protocol.SCENARIOS)}")
+
+
+def applicable_scenarios(demos: Sequence[LabeledDemonstration], requested: Iterable[str]) -> list[str]:
+    """The paper's scenarios on grid data; leave-one-out generalization elsewhere."""
+    grid = protocol.has_grid(demos)
+    chosen = []
+    for scenario in requested:
+        if scenario in ("interpolation", "extrapolation", "many") and not grid:
+            continue
+        if scenario == "leave_one_out" and grid:
+            continue
+        chosen.append(scenario)
+    return chosen
+
+
+# ---------------------------------------------------------------------- one task
+def _outputs(model: Any, spec: ModelSpec, test: LabeledDemonstration) -> dict[str, dict[str, Any]]:
+    """Records of every variant for one human test movement."""
+    target = test.trajectory
+    results: dict[str, dict[str, Any]] = {}
+    started = time.perf_counter()
+    generated = model.generate(target.start, target.goal, num_samples=target.num_samples)
+    generate_time = time.perf_counter() - started
+    for variant in spec.variants:
+        record: dict[str, Any] = {"generate_time_s": generate_time}
+        if variant == "plain":
+            output = generated
+        elif variant == "exact":
+            output = generated.positions if model.boundary_exact else track_samples(
+                generated.t, generated.positions, target.start, target.goal)
+        else:  # relaxed: SEDS* (paper §4.2.2)
+            relaxed = model.generate(target.start, target.goal, relaxed_time=True)
+            ratio = relaxed.duration / target.duration
+            within = float(np.linalg.norm(relaxed.positions[-1] - target.goal)) <= CONVERGENCE_RADIUS_M
+            converged = within and RELAXED_DURATION_RANGE[0] <= ratio <= RELAXED_DURATION_RANGE[1]
+            record.update(duration_ratio=float(ratio), endpoint_converged=bool(converged),
+                          rmse_m=human_variance(relaxed, target) if converged else None,
+                          endpoint_error_m=endpoint_error(relaxed, target) if converged else None)
+            results[variant] = record
+            continue
+        record.update(rmse_m=rmse(output, target), endpoint_error_m=endpoint_error(output, target))
+        results[variant] = record
+    return results
+
+
+def _fit_models(spec: ModelSpec, kernels: int, demos: Sequence[LabeledDemonstration],
+                cases: Sequence[protocol.Case]) -> list[tuple[Any, float, str | None]]:
+    """(model or None, fit time per model, error text) per case."""
+    encoder = make_encoder(spec.encoder, kernels, **spec.hyperparameters)
+    if all(len(case.train) == 1 for case in cases) and cases:
+        started = time.perf_counter()
+        try:
+            models = encoder.fit_each([demos[case.train[0]].trajectory for case in cases])
+        except ValueError:
+            models = None  # one bad movement: fall back to one fit per case below
+        if models is not None:
+            each = (time.perf_counter() - started) / len(cases)
+            return [(model, each, None) for model in models]
+    fitted = []
+    for case in cases:
+        started = time.perf_counter()
+        try:
+            model = encoder.fit([demos[i].trajectory for i in case.train])
+            fitted.append((model, time.perf_counter() - started, None))
+        except ValueError as exc:
+            fitted.append((None, time.perf_counter() - started, str(exc)))
+    return fitted
+
+
+def run_task(task: Task, demos: Sequence[LabeledDemonstration]) -> list[dict[str, Any]]:
+    """Per-test-movement records of one task (one record per variant)."""
+    subset = [i for i, d in enumerate(demos) if d.participant == task.participant]
+    local = [demos[i] for i in subset]
+    cases = cases_for(local, task.scenario, task.spec.encoder)
+    records = []
+    for case, (model, fit_time, error) in zip(cases, _fit_models(task.spec, task.kernels, local, cases)):
+        optimization_success = bool(getattr(model, "optimization_success", True)) if model is not None else False
+        for index in case.test:
+            base = {
+                "scenario": case.scenario, "participant": case.participant, "action": case.action,
+                "target": case.target, "demo_id": local[index].id, "K": task.kernels,
+                "num_train": len(case.train), "fit_time_s": fit_time,
+                "num_parameters": int(model.num_parameters) if model is not None else None,
+                "optimization_success": optimization_success,
+            }
+            if model is None:
+                for variant in task.spec.variants:
+                    records.append({**base, "model": task.spec.variant_label(variant), "failed": True, "error": error,
+                                    "rmse_m": None, "endpoint_error_m": None})
+                continue
+            try:
+                outputs = _outputs(model, task.spec, local[index])
+            except ValueError as exc:
+                outputs = {v: {"rmse_m": None, "endpoint_error_m": None, "error": str(exc)} for v in task.spec.variants}
+            for variant, output in outputs.items():
+                failed = output.get("rmse_m") is None or not optimization_success
+                records.append({**base, **output, "model": task.spec.variant_label(variant), "failed": failed})
+    return records
+
+
+# ---------------------------------------------------------------------- many tasks
+_WORKER_DEMOS: list[LabeledDemonstration] | None = None
+
+
+def _load_worker(loader: Callable[[], list[LabeledDemonstration]]) -> None:
+    global _WORKER_DEMOS
+    _WORKER_DEMOS = loader()
+
+
+def _run_in_worker(task: Task) -> tuple[Task, list[dict[str, Any]]]:
+    assert _WORKER_DEMOS is not None
+    return task, run_task(task, _WORKER_DEMOS)
+
+
+def write_json_atomically(path: Path, data: Any) -> None:
+    """Temp file + rename, so a reader never sees half a file."""
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    temporary.write_text(json.dumps(data, indent=1, allow_nan=False), encoding="utf-8")
+    os.replace(temporary, path)
+
+
+def run_tasks(tasks: Sequence[Task], demos: Sequence[LabeledDemonstration], task_dir: Path, *,
+              jobs: int = 1, loader: Callable[[], list[LabeledDemonstration]] | None = None,
+              progress: bool = True) -> list[dict[str, Any]]:
+    """Run what is not done yet (in ``jobs`` processes) and return every task's records."""
+    from tqdm import tqdm
+
+    task_dir.mkdir(parents=True, exist_ok=True)
+    todo = [task for task in tasks if not (task_dir / f"{task.id}.json").exists()]
+    with tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc="evaluate", unit="task",
+              disable=not progress) as bar:
+        if jobs <= 1 or loader is None or len(todo) <= 1:
+            for task in todo:
+                write_json_atomically(task_dir / f"{task.id}.json", run_task(task, demos))
+                bar.update()
+        else:
+            # Longest tasks first keeps both cores busy until the end.
+            todo = sorted(todo, key=lambda t: (t.spec.encoder not in ("seds", "tpgmm"), t.scenario == "reconstruction"))
+            with ProcessPoolExecutor(max_workers=jobs, initializer=_load_worker, initargs=(loader,)) as pool:
+                futures = [pool.submit(_run_in_worker, task) for task in todo]
+                for future in as_completed(futures):
+                    task, records = future.result()
+                    write_json_atomically(task_dir / f"{task.id}.json", records)
+                    bar.update()
+    records: list[dict[str, Any]] = []
+    for task in tasks:
+        records += json.loads((task_dir / f"{task.id}.json").read_text(encoding="utf-8"))
+    return records
