@@ -61,6 +61,7 @@ from its own generator (seed, p), so participant p is the same whatever the coun
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
@@ -291,13 +292,26 @@ def generate_participant(index: int, seed: int = 0) -> list[LabeledDemonstration
     return demos
 
 
-def generate(participants: int = 12, seed: int = 0) -> list[LabeledDemonstration]:
-    """The synthetic dataset: ``participants`` participants (1–99), deterministic per ``seed``."""
+def generate(participants: int = 12, seed: int = 0, *, bowls: Sequence[str] | None = None) -> list[LabeledDemonstration]:
+    """The synthetic dataset: ``participants`` participants (1–99), deterministic per ``seed``.
+
+    ``bowls`` keeps only the bowl-action movements with these bowls (the sample bag keeps
+    "bowl_medium" to stay small); the movements kept are those of the full set.
+    """
     if int(participants) != participants or not 1 <= participants <= 99:
         raise ValueError(f"participants: {participants!r} must be an integer from 1 to 99")
     if int(seed) != seed or seed < 0:
         raise ValueError(f"seed: {seed!r} must be a non-negative integer")
+    if bowls is not None and set(bowls) - set(BOWL_HEIGHTS):
+        raise ValueError(f"bowls: {sorted(set(bowls) - set(BOWL_HEIGHTS))} unknown; valid: {', '.join(BOWL_HEIGHTS)}")
     demos: list[LabeledDemonstration] = []
     for index in range(int(participants)):
         demos.extend(generate_participant(index, int(seed)))
+    if bowls is not None:
+        demos = [d for d in demos if d.target_object not in BOWL_HEIGHTS or d.target_object in bowls]
     return demos
+
+
+#: What ``bags/sample_synth.mcap`` holds: ``generate(**SAMPLE_BAG)``.
+SAMPLE_BAG = {"participants": 2, "seed": 0, "bowls": ("bowl_medium",)}
+SAMPLE_BAG_NAME = "sample_synth.mcap"
