@@ -1,0 +1,145 @@
+"""EM, labels and GMR of encoders/gmm.py against independent references."""
+
+import numpy as np
+import pytest
+from scipy.stats import multivariate_normal
+
+from motion_primitives_ros.encoders.gmm import (
+    GaussianMixture,
+    GMMError,
+    fit_gmm,
+    fit_gmm_batch,
+    gmr,
+    kmeans_labels,
+    time_based_labels,
+)
+
+
+def random_mixture(rng, k=3, d=3):
+    factors = rng.normal(size=(k, d, d))
+    covariances = factors @ np.swapaxes(factors, 1, 2) + 0.1 * np.eye(d)
+    priors = rng.uniform(0.2, 1.0, k)
+    return GaussianMixture(priors / priors.sum(), rng.normal(size=(k, d)), covariances)
+
+
+def reference_em(samples, labels, k, epsilon, iterations):
+    """Textbook EM with per-component scipy densities (loops are fine here)."""
+    resp = np.eye(k)[labels]
+    for iteration in range(iterations):
+        mass = resp.sum(axis=0)
+        priors = mass / mass.sum()
+        means = resp.T @ samples / mass[:, None]
+        covs = np.array([
+            (resp[:, j, None] * (samples - means[j])).T @ (samples - means[j]) / mass[j] + epsilon * np.eye(samples.shape[1])
+            for j in range(k)
+        ])
+        if iteration == iterations - 1:
+            return priors, means, covs
+        dens = np.column_stack([priors[j] * multivariate_normal(means[j], covs[j]).pdf(samples) for j in range(k)])
+        resp = dens / dens.sum(axis=1, keepdims=True)
+
+
+def test_log_likelihood_and_responsibilities_match_scipy():
+    rng = np.random.default_rng(0)
+    mixture = random_mixture(rng)
+    samples = rng.normal(size=(40, 3))
+    dens = np.column_stack([
+        mixture.priors[j] * multivariate_normal(mixture.means[j], mixture.covariances[j]).pdf(samples) for j in range(3)
+    ])
+    assert mixture.log_likelihood(samples) == pytest.approx(np.sum(np.log(dens.sum(axis=1))), rel=1e-12)
+    np.testing.assert_allclose(mixture.responsibilities(samples), dens / dens.sum(axis=1, keepdims=True), atol=1e-12)
+
+
+def test_em_equals_textbook_em_after_fixed_iterations():
+    rng = np.random.default_rng(1)
+    samples = np.concatenate([rng.normal(0, 1, (30, 2)), rng.normal(4, 0.5, (30, 2))])
+    labels = (np.arange(60) >= 30).astype(int)
+    fitted = fit_gmm(samples, labels, regularization=1e-3, max_iterations=6, tolerance=0.0)
+    priors, means, covs = reference_em(samples, labels, 2, 1e-3, 6)
+    np.testing.assert_allclose(fitted.priors, priors, atol=1e-10)
+    np.testing.assert_allclose(fitted.means, means, atol=1e-10)
+    np.testing.assert_allclose(fitted.covariances, covs, atol=1e-10)
+
+
+def test_regularization_is_the_floor_of_every_variance():
+    rng = np.random.default_rng(2)
+    samples = np.column_stack([np.linspace(0, 1, 50), np.zeros(50)])  # no spread in dim 1
+    fitted = fit_gmm(samples, time_based_labels(samples[:, 0], 4), regularization=[1e-4, 2.5e-3])
+    np.testing.assert_allclose(fitted.covariances[:, 1, 1], 2.5e-3, rtol=1e-9)
+    assert np.all(fitted.covariances[:, 0, 0] > 1e-4)
+
+
+def test_batch_with_padding_equals_separate_fits():
+    rng = np.random.default_rng(3)
+    lengths = [25, 40]
+    data = [np.column_stack([np.linspace(0, 1, n), np.sin(3 * np.linspace(0, 1, n)) + rng.normal(0, 0.01, n)])
+            for n in lengths]
+    padded = np.zeros((2, 40, 2))
+    mask = np.zeros((2, 40), bool)
+    labels = np.zeros((2, 40), int)
+    for b, x in enumerate(data):
+        padded[b, : len(x)] = x
+        padded[b, len(x):] = 7.0  # garbage on padding must not matter
+        mask[b, : len(x)] = True
+        labels[b, : len(x)] = time_based_labels(x[:, 0], 3)
+    batch = fit_gmm_batch(padded, labels, mask=mask, regularization=1e-5, num_components=3)
+    for b, x in enumerate(data):
+        single = fit_gmm(x, time_based_labels(x[:, 0], 3), regularization=1e-5)
+        np.testing.assert_allclose(batch.means[b], single.means, atol=1e-9)
+        np.testing.assert_allclose(batch.covariances[b], single.covariances, atol=1e-12)
+        assert batch.log_likelihood[b] == pytest.approx(single.log_likelihood(x), rel=1e-9)
+
+
+def test_em_never_decreases_log_likelihood():
+    rng = np.random.default_rng(4)
+    samples = np.concatenate([rng.normal(0, 1, (50, 2)), rng.normal(3, 0.7, (50, 2))])
+    labels = kmeans_labels(samples, 3, np.random.default_rng(0))
+    values = [fit_gmm(samples, labels, regularization=1e-6, max_iterations=n, tolerance=0.0).log_likelihood(samples)
+              for n in range(1, 12)]
+    assert np.all(np.diff(values) >= -1e-9)
+
+
+def test_block_sizes_make_covariances_block_diagonal():
+    rng = np.random.default_rng(5)
+    samples = rng.normal(size=(60, 4)) @ rng.normal(size=(4, 4))
+    fitted = fit_gmm(samples, np.arange(60) % 2, regularization=1e-6, block_sizes=[2, 2])
+    assert np.all(fitted.covariances[:, :2, 2:] == 0.0)
+    assert np.all(np.abs(fitted.covariances[:, 0, 1]) > 0.0)
+
+
+def test_time_based_labels_put_the_last_sample_in_the_last_slice():
+    labels = time_based_labels(np.linspace(0, 1, 11), 5)
+    assert labels.tolist() == [0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 4]
+    with pytest.raises(GMMError, match=r"phase: must lie in \[0, 1\]"):
+        time_based_labels(np.array([0.0, 1.5]), 2)
+
+
+def test_kmeans_labels_are_deterministic_and_separate_clusters():
+    rng = np.random.default_rng(6)
+    samples = np.concatenate([rng.normal(0, 0.1, (20, 2)), rng.normal(5, 0.1, (20, 2))])
+    first = kmeans_labels(samples, 2, np.random.default_rng(1))
+    assert np.array_equal(first, kmeans_labels(samples, 2, np.random.default_rng(1)))
+    assert len(set(first[:20])) == 1 and len(set(first[20:])) == 1 and first[0] != first[20]
+
+
+def test_gmr_matches_the_gmr_package():
+    gmr_package = pytest.importorskip("gmr")
+    rng = np.random.default_rng(7)
+    mixture = random_mixture(rng, k=4, d=4)
+    reference = gmr_package.GMM(4, priors=np.array(mixture.priors), means=np.array(mixture.means),
+                                covariances=np.array(mixture.covariances))
+    inputs = rng.normal(size=(30, 1))
+    mean, covariance = gmr(mixture, inputs, [0], [1, 2, 3])
+    np.testing.assert_allclose(mean, reference.predict([0], inputs), atol=1e-9)
+    conditional = reference.condition([0], inputs[5]).to_mvn()
+    np.testing.assert_allclose(covariance[5], conditional.covariance, atol=1e-9)
+    assert np.all(np.linalg.eigvalsh(covariance) >= -1e-12)
+
+
+def test_errors_name_the_field():
+    with pytest.raises(GMMError, match=r"initial_labels: component 1 has no samples in fit 0"):
+        fit_gmm(np.zeros((4, 2)), np.array([0, 0, 2, 2]), regularization=1e-3)
+    with pytest.raises(GMMError, match=r"regularization: expected a non-negative number or 2 of them"):
+        fit_gmm(np.zeros((4, 2)), np.array([0, 0, 1, 1]), regularization=-1.0)
+    with pytest.raises(GMMError, match=r"priors: must be non-negative and sum to 1"):
+        GaussianMixture([0.5, 0.6], np.zeros((2, 1)), np.ones((2, 1, 1)))
