@@ -335,3 +335,11 @@ def test_bad_hyperparameters_name_the_field():
         make_encoder("promp", 5, conditioning="end")
     with pytest.raises(EncoderError, match="prior_std: 0.0 is below the minimum"):
         make_encoder("promp", 5, prior_std=0.0)
+
+
+def test_zero_covariance_via_point_is_exact_and_a_duplicate_one_is_rejected(grid_model):
+    via = S + np.array([0.02, 0.12, 0.09])
+    exact = grid_model.condition(0.5, via, np.zeros((3, 3)))
+    np.testing.assert_allclose(exact.generate(NEW_START, NEW_GOAL, num_samples=101).positions[50], via, atol=1e-9)
+    with pytest.raises(EncoderError, match=r"condition: the observations are contradictory or redundant"):
+        exact.condition(0.5, via, np.zeros((3, 3))).generate(NEW_START, NEW_GOAL)

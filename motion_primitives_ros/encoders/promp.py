@@ -61,6 +61,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, Mapping, Sequence
 
 import numpy as np
+from scipy.linalg import block_diag
 
 from ..trajectory import Trajectory
 from .base import DemoSummary, Encoder, EncoderError, Hyperparameter, Model, check_demos, decode_array, encode_array
@@ -273,15 +274,16 @@ class ProMPModel(Model):
         """Phases (M,), targets (M, D) in the end-at-0 frame, covariances (M × (D, D))."""
         noise = self.hyperparameters["observation_std"] ** 2 * np.eye(self.dim)
         mode = self.hyperparameters["conditioning"]
-        phases, targets, covariances = [], [], []
+        observed: list[tuple[float, np.ndarray, np.ndarray]] = []
         if mode in ("start", "start_goal"):
-            phases.append(0.0), targets.append(start - goal), covariances.append(noise)
+            observed.append((0.0, start - goal, noise))
         if mode == "start_goal":
-            phases.append(1.0), targets.append(np.zeros(self.dim)), covariances.append(noise)
-        for via in self.via_points:
-            phases.append(via.phase), targets.append(via.position - goal)
-            covariances.append(noise if via.covariance is None else via.covariance)
-        return np.array(phases), np.array(targets).reshape(len(phases), self.dim), covariances
+            observed.append((1.0, np.zeros(self.dim), noise))
+        observed += [(via.phase, via.position - goal, noise if via.covariance is None else via.covariance)
+                     for via in self.via_points]
+        phases = np.array([phase for phase, _, _ in observed])
+        targets = np.array([target for _, target, _ in observed]).reshape(len(observed), self.dim)
+        return phases, targets, [covariance for _, _, covariance in observed]
 
     def weight_distribution(
         self, start: Sequence[float] | np.ndarray | None = None, goal: Sequence[float] | np.ndarray | None = None
@@ -300,9 +302,7 @@ class ProMPModel(Model):
         stacked = np.zeros((count, self.dim, self.dim, self.num_kernels))
         stacked[:, np.arange(self.dim), np.arange(self.dim), :] = observation[:, None, :]
         h = stacked.reshape(count * self.dim, size)
-        noise = np.zeros((count * self.dim, count * self.dim))
-        for index, block in enumerate(covariances):
-            noise[index * self.dim:(index + 1) * self.dim, index * self.dim:(index + 1) * self.dim] = block
+        noise = block_diag(*covariances)  # Σ_y (MD, MD)
         cross = covariance @ h.T  # Σ Hᵀ (DK, MD)
         innovation = noise + h @ cross
         try:
@@ -368,12 +368,12 @@ class ProMPModel(Model):
             if key not in state:
                 raise EncoderError(f"state: missing field {key!r}")
         vias = [ViaPoint.from_state(v, f"state.via_points[{i}]") for i, v in enumerate(state["via_points"])]
-        model = cls(encoder, demos, decode_array(state["weight_mean"], "state.weight_mean"),
-                    decode_array(state["weight_covariance"], "state.weight_covariance"))
+        dim = demos.dim
         for index, via in enumerate(vias):
             name = f"state.via_points[{index}]"
-            if not 0.0 <= via.phase <= 1.0 or via.position.shape != (model.dim,):
-                raise EncoderError(f"{name}: phase must lie in [0, 1] and position have {model.dim} values")
-            if via.covariance is not None and via.covariance.shape != (model.dim, model.dim):
-                raise EncoderError(f"{name}.covariance: expected shape ({model.dim}, {model.dim})")
-        return cls(encoder, demos, model.weight_mean, model.weight_covariance, vias)
+            if not 0.0 <= via.phase <= 1.0 or via.position.shape != (dim,):
+                raise EncoderError(f"{name}: phase must lie in [0, 1] and position have {dim} values")
+            if via.covariance is not None and via.covariance.shape != (dim, dim):
+                raise EncoderError(f"{name}.covariance: expected shape ({dim}, {dim})")
+        return cls(encoder, demos, decode_array(state["weight_mean"], "state.weight_mean"),
+                   decode_array(state["weight_covariance"], "state.weight_covariance"), vias)
