@@ -45,9 +45,13 @@ from .base import DemoSummary, Encoder, EncoderError, Hyperparameter, Model, che
 from .batch import DemoBatch
 from .gmm import GaussianMixture, fit_gmm_batch, gmr, time_based_labels
 
-#: Default ε per K (m² / phase², see the module docstring), from ``bench/bench_gmm.py --derive``.
+#: Default ε per K (m² / phase², see the module docstring), from ``bench/bench_gmm.py
+#: --derive`` on human_like_set(100, seed=2024). K ≥ 5: the largest ε with median end-point
+#: error < 5 mm (≈ 3 mm at 5e-4; 1e-3 gives ≈ 5.6 mm) — the oscillation ratio stays below
+#: 0.1 for every ε there. K = 3 and 4 miss 5 mm for every ε (≥ 10 mm and ≥ 5.5 mm), so they
+#: take the ε of the smallest median end-point error, as the paper relaxed K = 3.
 DEFAULT_REGULARIZATION: Mapping[int, float] = {
-    3: 1e-4, 4: 1e-4, 5: 1e-4, 6: 1e-4, 7: 1e-4, 8: 1e-4, 9: 1e-4, 10: 1e-4, 11: 1e-4,
+    3: 2e-3, 4: 5e-6, 5: 5e-4, 6: 5e-4, 7: 5e-4, 8: 5e-4, 9: 5e-4, 10: 5e-4, 11: 5e-4,
 }
 
 #: The paper's smoothness threshold: kernel oscillation below 20 % of the fundamental.
