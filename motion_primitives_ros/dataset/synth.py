@@ -53,7 +53,7 @@ noise of the encoder unit tests' data, on purpose.
 
 Recording: each participant's session starts on its own day (2022-06-01 + p days,
 09:00 UTC); pairs are recorded together (forward then back, repetition by repetition),
-with 1–2.5 s between movements. 12 participants give about 7,400 movements (the
+with 1–2.5 s between movements. 12 participants give 7,337 movements at seed 0 (the
 published set has 7,652). Everything is deterministic per ``seed``; participant p draws
 from its own generator (seed, p), so participant p is the same whatever the count.
 """
