@@ -112,3 +112,20 @@ def test_human_variance_pairs_every_repetition_pair_once(demos):
     group = [d for d in demos if d.participant == "p1" and d.target_label == "1,1"]
     expected = human_variance(group[0].trajectory, group[1].trajectory)  # 75 vs 80 samples: down-sampled
     assert expected in values and group[0].trajectory.num_samples != group[1].trajectory.num_samples
+
+
+def test_many_uses_the_start_as_the_target_of_actions_back_to_s():
+    """take_down & co. start at the target and all end at S: the 3 cm exclusion must look
+    at where they start, or it would exclude every movement of the action."""
+    def back(target, repetition, start):
+        return LabeledDemonstration(
+            id=f"p1_take_down_{target}_{repetition}", action="take_down", participant="p1",
+            start_label=target, target_label=target, target_object="", repetition=repetition,
+            frame_id="table", joint_names=(), trajectory=point_to_point(start, START, 0.8))
+
+    items = [back(t, r, cell_goal(t)) for t in ("1,0", "1,1", "2,2") for r in (1, 2)]
+    items.append(back("x", 1, cell_goal("1,0") + [0.0, 0.08, 0.0]))  # starts 2 cm from (1,1)
+    np.testing.assert_array_equal(protocol.target_point(items[0]), cell_goal("1,0"))
+    cases = {c.target: c for c in protocol.many_demo_cases(items)}
+    assert sorted(ids(items, cases["1,1"].train)) == sorted(d.id for d in items[:2] + items[4:6])
+    assert len(cases["1,0"].train) == 2 + 2 + 1

@@ -9,7 +9,8 @@ Everything is per participant and per action — a model never mixes participant
   and c, test on every repetition to b.
 - ``extrapolation``: train on b and a, test on c; and train on b and c, test on a.
 - ``many``: for every target, train on all movements of the action except those to the
-  target and those that end within 3 cm of the target's end point; for TP-GMM also
+  target and those that end within 3 cm of the target's end point (for the actions back
+  to S: that start within 3 cm of it, see :func:`target_point`); for TP-GMM also
   excluding those within 3 cm of it in the TP-GMM frames (same horizontal distance and
   height change from the start, e.g. grid points (2,2) and (6,2) seen from S = (4,0)).
 - ``leave_one_out``: for data without grid labels (LASA, users' bags): each movement in
@@ -125,9 +126,19 @@ def few_demo_cases(demos: Sequence[LabeledDemonstration]) -> list[Case]:
 
 
 def _frame_coordinates(start: np.ndarray, end: np.ndarray) -> np.ndarray:
-    """The end point in the TP-GMM start frame: (horizontal distance, height change)."""
+    """The end point in the TP-GMM start frame (rotated about the vertical so the end lies
+    in its yz-plane): (horizontal distance, height change). The end frame sees the start
+    at the same distance and the opposite height change, so one check serves both."""
     offset = end - start
     return np.array([np.hypot(offset[0], offset[1]), offset[2]])
+
+
+def target_point(demo: LabeledDemonstration) -> np.ndarray:
+    """Where the target is: the end point, or the start for the actions back to S
+    (take_down, take_out, uncover, pull start at the target, ``start_label == target_label``),
+    which all end at S and differ only by where they start."""
+    returns = demo.start_label == demo.target_label and demo.start_label != ""
+    return demo.trajectory.start if returns else demo.trajectory.goal
 
 
 def many_demo_cases(demos: Sequence[LabeledDemonstration], *, frames: bool = False) -> list[Case]:
@@ -135,19 +146,19 @@ def many_demo_cases(demos: Sequence[LabeledDemonstration], *, frames: bool = Fal
     cases = []
     for (participant, action), indices in by_participant_action(demos).items():
         groups = _groups(demos, indices)
-        goals = {i: demos[i].trajectory.goal for i in indices}
+        points = {i: target_point(demos[i]) for i in indices}
+        frame_points = {i: _frame_coordinates(demos[i].trajectory.start, demos[i].trajectory.goal)
+                        for i in indices if demos[i].is_cartesian}
         for key, members in groups.items():
-            target_goal = np.mean([goals[i] for i in members], axis=0)
-            target_start = np.mean([demos[i].trajectory.start for i in members], axis=0)
+            target = np.mean([points[i] for i in members], axis=0)
+            framed = np.mean([frame_points[i] for i in members], axis=0) if frames and frame_points else None
             train = []
             for i in indices:
-                if i in members or np.linalg.norm(goals[i] - target_goal) < EXCLUSION_RADIUS_M:
+                if i in members or np.linalg.norm(points[i] - target) < EXCLUSION_RADIUS_M:
                     continue
-                if frames and demos[i].is_cartesian:
-                    here = _frame_coordinates(demos[i].trajectory.start, goals[i])
-                    there = _frame_coordinates(target_start, target_goal)
-                    if np.linalg.norm(here - there) < EXCLUSION_RADIUS_M:
-                        continue
+                if framed is not None and i in frame_points and \
+                        np.linalg.norm(frame_points[i] - framed) < EXCLUSION_RADIUS_M:
+                    continue
                 train.append(i)
             if len(train) >= 2:
                 cases.append(Case("many", participant, action, key, tuple(train), tuple(members), frames))

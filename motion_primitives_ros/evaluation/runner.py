@@ -207,8 +207,17 @@ def run_task(task: Task, demos: Sequence[LabeledDemonstration]) -> list[dict[str
 _WORKER_DEMOS: list[LabeledDemonstration] | None = None
 
 
+def single_threaded_blas():
+    """Limit BLAS to one thread: the fits here multiply small matrices, where a threaded
+    BLAS spends its time synchronizing — 10× slower when processes share the cores."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def _load_worker(loader: Callable[[], list[LabeledDemonstration]]) -> None:
     global _WORKER_DEMOS
+    single_threaded_blas()
     _WORKER_DEMOS = loader()
 
 
@@ -235,9 +244,10 @@ def run_tasks(tasks: Sequence[Task], demos: Sequence[LabeledDemonstration], task
     with tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc="evaluate", unit="task",
               disable=not progress) as bar:
         if jobs <= 1 or loader is None or len(todo) <= 1:
-            for task in todo:
-                write_json_atomically(task_dir / f"{task.id}.json", run_task(task, demos))
-                bar.update()
+            with single_threaded_blas():
+                for task in todo:
+                    write_json_atomically(task_dir / f"{task.id}.json", run_task(task, demos))
+                    bar.update()
         else:
             # Longest tasks first keeps both cores busy until the end.
             todo = sorted(todo, key=lambda t: (t.spec.encoder not in ("seds", "tpgmm"), t.scenario == "reconstruction"))
