@@ -1,0 +1,249 @@
+"""Messages ⇄ service-layer dataclasses, duck-typed (DESIGN §7.3).
+
+Nothing here imports rclpy. Messages are built through a :class:`MessageFactory` — a
+lookup from a type name (``"nav_msgs/msg/Path"``) to its class and a builder of
+``float64[]`` values — so the same code builds rclpy messages in the node
+(:func:`rclpy_factory`: ``array.array('d')`` as rclpy's setters want) and rosbags'
+Jazzy dataclasses in tests (:func:`rosbags_factory`: numpy arrays as rosbags'
+serializer wants). Every field is passed explicitly, as rosbags' classes have no
+defaults. Messages are read by attribute only (``msg.start.position.x``), which both
+kinds offer with the same names.
+
+Times: ``builtin_interfaces`` ``Time``/``Duration`` are (``sec``, ``nanosec``) with
+``0 ≤ nanosec < 10⁹``; conversions go through integer nanoseconds.
+"""
+
+from __future__ import annotations
+
+import array
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from .service import (
+    DeleteResponse, GeneralizeRequest, GeneralizeResponse, GeneratedTrajectory, LearnRequest, LearnResponse,
+    ModelInfo, Pose,
+)
+
+NS_PER_S = 1_000_000_000
+TIME = "builtin_interfaces/msg/Time"
+DURATION = "builtin_interfaces/msg/Duration"
+HEADER = "std_msgs/msg/Header"
+POINT = "geometry_msgs/msg/Point"
+QUATERNION = "geometry_msgs/msg/Quaternion"
+POSE = "geometry_msgs/msg/Pose"
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+PATH = "nav_msgs/msg/Path"
+JOINT_TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
+JOINT_TRAJECTORY_POINT = "trajectory_msgs/msg/JointTrajectoryPoint"
+MODEL_INFO = "motion_primitives_ros/msg/ModelInfo"
+
+
+@dataclass(frozen=True)
+class MessageFactory:
+    """``lookup(type_name)`` → message class; ``float_array(values)`` → a ``float64[]`` value."""
+
+    lookup: Callable[[str], type]
+    float_array: Callable[[Sequence[float] | np.ndarray], Any]
+
+    def new(self, type_name: str, **fields: Any) -> Any:
+        return self.lookup(type_name)(**fields)
+
+
+def rosbags_factory(store: Any = None) -> MessageFactory:
+    """Messages as rosbags dataclasses (default: the package's Jazzy typestore)."""
+    if store is None:
+        from .bags import typestore
+
+        store = typestore()
+    return MessageFactory(
+        lookup=lambda name: store.types[name],
+        float_array=lambda values: np.array(values, dtype=np.float64).reshape(-1),
+    )
+
+
+def rclpy_factory() -> MessageFactory:
+    """Messages as rclpy classes (needs a sourced ROS 2 environment)."""
+    from rosidl_runtime_py.utilities import get_message
+
+    return MessageFactory(
+        lookup=get_message,
+        float_array=lambda values: array.array("d", np.asarray(values, dtype=np.float64).reshape(-1).tolist()),
+    )
+
+
+# ---------------------------------------------------------------------- times
+def split_ns(ns: int) -> tuple[int, int]:
+    """(sec, nanosec) with 0 ≤ nanosec < 10⁹ (floor division, also for negative times)."""
+    sec, nanosec = divmod(int(ns), NS_PER_S)
+    return int(sec), int(nanosec)
+
+
+def time_message(factory: MessageFactory, ns: int) -> Any:
+    sec, nanosec = split_ns(ns)
+    return factory.new(TIME, sec=sec, nanosec=nanosec)
+
+
+def duration_message(factory: MessageFactory, seconds: float) -> Any:
+    sec, nanosec = split_ns(round(float(seconds) * NS_PER_S))
+    return factory.new(DURATION, sec=sec, nanosec=nanosec)
+
+
+def stamp_to_ns(stamp: Any) -> int:
+    """Nanoseconds of a ``Time`` or ``Duration`` message."""
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def duration_to_seconds(duration: Any) -> float:
+    return stamp_to_ns(duration) / NS_PER_S
+
+
+def header_message(factory: MessageFactory, stamp_ns: int, frame_id: str) -> Any:
+    return factory.new(HEADER, stamp=time_message(factory, stamp_ns), frame_id=str(frame_id))
+
+
+def sample_offsets_ns(t: np.ndarray) -> list[int]:
+    """Sample times (s) as whole nanoseconds after the first."""
+    return [int(ns) for ns in np.round(np.asarray(t, dtype=np.float64) * NS_PER_S).astype(np.int64)]
+
+
+# ---------------------------------------------------------------------- reading requests
+def read_pose(pose: Any) -> Pose:
+    p, q = pose.position, pose.orientation
+    return Pose(position=(float(p.x), float(p.y), float(p.z)),
+                orientation=(float(q.x), float(q.y), float(q.z), float(q.w)))
+
+
+def read_learn_request(msg: Any) -> LearnRequest:
+    return LearnRequest(
+        bag_path=msg.bag_path, topics=list(msg.topics), encoder=msg.encoder, num_kernels=int(msg.num_kernels),
+        model_id=msg.model_id, action=msg.action, participant=msg.participant, demo_ids=list(msg.demo_ids),
+        parameters_yaml=msg.parameters_yaml,
+    )
+
+
+def read_generalize_request(msg: Any) -> GeneralizeRequest:
+    return GeneralizeRequest(
+        model_id=msg.model_id, start=read_pose(msg.start), goal=read_pose(msg.goal),
+        start_positions=[float(v) for v in msg.start_positions],
+        goal_positions=[float(v) for v in msg.goal_positions],
+        duration=duration_to_seconds(msg.duration), rate=float(msg.rate), stream=bool(msg.stream),
+    )
+
+
+# ---------------------------------------------------------------------- building results
+def model_info_message(factory: MessageFactory, info: ModelInfo | None) -> Any:
+    """``msg/ModelInfo`` of ``info``; all fields empty or zero for None."""
+    if info is None:
+        return factory.new(
+            MODEL_INFO, model_id="", encoder="", num_kernels=0, dimensions=0, frame_id="", joint_names=[],
+            num_parameters=0, num_demonstrations=0, typical_duration=0.0, training_rmse=0.0,
+            created=time_message(factory, 0),
+        )
+    return factory.new(
+        MODEL_INFO, model_id=info.model_id, encoder=info.encoder, num_kernels=int(info.num_kernels),
+        dimensions=int(info.dimensions), frame_id=info.frame_id, joint_names=list(info.joint_names),
+        num_parameters=int(info.num_parameters), num_demonstrations=int(info.num_demonstrations),
+        typical_duration=float(info.typical_duration), training_rmse=float(info.training_rmse),
+        created=time_message(factory, info.created_ns),
+    )
+
+
+def pose_message(factory: MessageFactory, position: Sequence[float], orientation: Sequence[float]) -> Any:
+    x, y, z = (float(v) for v in position)
+    qx, qy, qz, qw = (float(v) for v in orientation)
+    return factory.new(
+        POSE, position=factory.new(POINT, x=x, y=y, z=z),
+        orientation=factory.new(QUATERNION, x=qx, y=qy, z=qz, w=qw),
+    )
+
+
+def pose_stamped_message(factory: MessageFactory, result: GeneratedTrajectory, index: int, stamp_ns: int) -> Any:
+    """Sample ``index`` of a Cartesian result as a PoseStamped stamped ``stamp_ns``."""
+    assert result.orientations is not None, "pose_stamped_message needs a Cartesian result"
+    return factory.new(
+        POSE_STAMPED, header=header_message(factory, stamp_ns, result.frame_id),
+        pose=pose_message(factory, result.positions[index], result.orientations[index]),
+    )
+
+
+def path_message(factory: MessageFactory, result: GeneratedTrajectory | None, stamp_ns: int) -> Any:
+    """``nav_msgs/Path``: pose i stamped ``stamp_ns + t_i``; empty for joint-space results."""
+    if result is None or not result.cartesian:
+        frame = "" if result is None else result.frame_id
+        return factory.new(PATH, header=header_message(factory, stamp_ns, frame), poses=[])
+    offsets = sample_offsets_ns(result.t)
+    poses = [pose_stamped_message(factory, result, index, stamp_ns + offset) for index, offset in enumerate(offsets)]
+    return factory.new(PATH, header=header_message(factory, stamp_ns, result.frame_id), poses=poses)
+
+
+def trajectory_point_message(factory: MessageFactory, result: GeneratedTrajectory, index: int,
+                             time_from_start_ns: int | None = None) -> Any:
+    offset = sample_offsets_ns(result.t[index:index + 1])[0] if time_from_start_ns is None else time_from_start_ns
+    sec, nanosec = split_ns(offset)
+    return factory.new(
+        JOINT_TRAJECTORY_POINT,
+        positions=factory.float_array(result.positions[index]),
+        velocities=factory.float_array(result.velocities[index]),
+        accelerations=factory.float_array(result.accelerations[index]),
+        effort=factory.float_array([]),
+        time_from_start=factory.new(DURATION, sec=sec, nanosec=nanosec),
+    )
+
+
+def joint_trajectory_message(factory: MessageFactory, result: GeneratedTrajectory | None, stamp_ns: int) -> Any:
+    """``trajectory_msgs/JointTrajectory`` of every sample (joint names x, y, z for Cartesian models)."""
+    if result is None:
+        return factory.new(JOINT_TRAJECTORY, header=header_message(factory, stamp_ns, ""), joint_names=[], points=[])
+    points = [trajectory_point_message(factory, result, index) for index in range(result.num_samples)]
+    return factory.new(
+        JOINT_TRAJECTORY, header=header_message(factory, stamp_ns, result.frame_id),
+        joint_names=list(result.joint_names), points=points,
+    )
+
+
+def setpoint_trajectory_message(factory: MessageFactory, result: GeneratedTrajectory, index: int, stamp_ns: int) -> Any:
+    """Sample ``index`` as a single-point JointTrajectory to be reached at ``stamp_ns`` (time_from_start 0)."""
+    return factory.new(
+        JOINT_TRAJECTORY, header=header_message(factory, stamp_ns, result.frame_id),
+        joint_names=list(result.joint_names), points=[trajectory_point_message(factory, result, index, 0)],
+    )
+
+
+# ---------------------------------------------------------------------- filling responses
+def fill_learn_response(response: Any, factory: MessageFactory, answer: LearnResponse) -> Any:
+    response.success = bool(answer.success)
+    response.message = answer.message
+    response.model = model_info_message(factory, answer.model)
+    return response
+
+
+def fill_generalize_response(response: Any, factory: MessageFactory, answer: GeneralizeResponse, stamp_ns: int) -> Any:
+    """Success, message, path, trajectory (both stamped ``stamp_ns``) and row-major covariances."""
+    response.success = bool(answer.success)
+    response.message = answer.message
+    result = answer.trajectory
+    response.path = path_message(factory, result, stamp_ns)
+    response.trajectory = joint_trajectory_message(factory, result, stamp_ns)
+    response.covariances = factory.float_array([] if result is None else result.covariances_row_major())
+    return response
+
+
+def fill_list_models_response(response: Any, factory: MessageFactory, models: Sequence[ModelInfo]) -> Any:
+    response.models = [model_info_message(factory, info) for info in models]
+    return response
+
+
+def fill_delete_response(response: Any, answer: DeleteResponse) -> Any:
+    response.success = bool(answer.success)
+    response.message = answer.message
+    return response
+
+
+__all__ = [
+    "MessageFactory", "duration_message", "duration_to_seconds", "fill_delete_response", "fill_generalize_response",
+    "fill_learn_response", "fill_list_models_response", "joint_trajectory_message", "model_info_message",
+    "path_message", "pose_stamped_message", "read_generalize_request", "read_learn_request", "rclpy_factory",
+    "rosbags_factory", "setpoint_trajectory_message", "split_ns", "stamp_to_ns", "time_message",
+]

@@ -1,0 +1,623 @@
+"""The ROS-free service layer (DESIGN §7.2, §8): learn, generalize, list and delete.
+
+Plain dataclasses in and out, so the node, the CLI and the tests share every rule:
+
+- :func:`learn_model` reads a bag, selects demonstrations, fits an encoder and returns a
+  :class:`StoredModel`; :func:`generate` turns a stored model, a start, a goal and a
+  timing into a :class:`GeneratedTrajectory` (positions, velocities, accelerations,
+  slerped orientations, covariances) on a fixed sample rate;
+- :class:`MotionPrimitivesService` wraps both around a :class:`ModelStore` and answers
+  every request with ``success`` and ``message``: a bad request never raises, and the
+  message starts with the request field that was wrong (``"num_kernels: 0 is out of
+  range ..."``), followed by what would be valid.
+
+Timing of a generalization: ``duration`` 0 means the model's typical duration, ``rate``
+0 the settings' ``default_rate`` or, when that is 0 too, the demonstrations' own rate.
+The samples are ``t_i = i / rate`` for ``i = 0 … n-1`` with ``n = round(duration · rate) + 1``,
+so every step is exactly one period and the last sample is within half a period of the
+requested duration.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence, TypeVar
+
+import numpy as np
+
+from .bags import BagError, LabeledDemonstration, Segmentation, list_topics, read_demonstrations
+from .bags.model import CARTESIAN_AXES
+from .encoders import ENCODERS, EncoderError, make_encoder
+from .metrics import rmse
+from .model_store import (
+    MODEL_ID_PATTERN, ModelMetadata, ModelStore, ModelStoreError, StoredModel, check_model_id,
+)
+from .resources import bags_dir
+from .trajectory import Trajectory, TrajectoryError
+
+LOG = logging.getLogger(__name__)
+
+MAX_PARAMETERS_YAML_CHARS = 65_536
+SEGMENTATION_KEY = "segmentation"
+IDENTITY_QUATERNION = (0.0, 0.0, 0.0, 1.0)
+
+
+class RequestError(ValueError):
+    """A request field is invalid; the message starts with the field's name."""
+
+
+# ---------------------------------------------------------------------- settings
+@dataclass(frozen=True)
+class ServiceSettings:
+    """Node-level configuration (the node's parameters, DESIGN §7.2).
+
+    ``allowed_bag_dirs`` None allows any path (the CLI); otherwise bags must resolve to a
+    path inside one of them or inside the package's ``bags/``. ``hyperparameters`` maps
+    an encoder name to default hyperparameters that a request's ``parameters_yaml``
+    overrides. ``frame_id`` is the frame given to Cartesian demonstrations that carry
+    none. Rates are in Hz, durations in seconds.
+    """
+
+    model_dir: Path
+    allowed_bag_dirs: tuple[Path, ...] | None = ()
+    default_encoder: str = "dmp"
+    default_num_kernels: int = 11
+    hyperparameters: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    frame_id: str = "world"
+    default_rate: float = 0.0
+    max_rate: float = 1000.0
+    max_duration: float = 600.0
+    max_samples: int = 100_000
+
+    def __post_init__(self) -> None:
+        if self.default_encoder not in ENCODERS:
+            raise RequestError(f"default_encoder: {self.default_encoder!r} is unknown; valid: {sorted(ENCODERS)}")
+        for name in self.hyperparameters:
+            if name not in ENCODERS:
+                raise RequestError(f"hyperparameters: {name!r} is not an encoder; valid: {sorted(ENCODERS)}")
+        if not (math.isfinite(self.max_rate) and self.max_rate > 0):
+            raise RequestError(f"max_rate: {self.max_rate!r} must be a positive rate in Hz")
+        if not (math.isfinite(self.default_rate) and 0 <= self.default_rate <= self.max_rate):
+            raise RequestError(f"default_rate: {self.default_rate!r} must be 0 (the demonstrations' rate) or up to max_rate")
+        if not (math.isfinite(self.max_duration) and self.max_duration > 0):
+            raise RequestError(f"max_duration: {self.max_duration!r} must be a positive duration in seconds")
+        if self.max_samples < 2:
+            raise RequestError(f"max_samples: {self.max_samples!r} must be at least 2")
+
+    def bag_roots(self) -> list[Path] | None:
+        """The resolved folders bags may come from (None: anywhere)."""
+        if self.allowed_bag_dirs is None:
+            return None
+        roots = [bags_dir()] + [Path(d).expanduser() for d in self.allowed_bag_dirs if str(d)]
+        return list(dict.fromkeys(root.resolve() for root in roots))
+
+
+# ---------------------------------------------------------------------- requests and answers
+@dataclass
+class LearnRequest:
+    """``srv/Learn`` request; empty strings and 0 mean the defaults of ``Learn.srv``."""
+
+    bag_path: str = ""
+    topics: Sequence[str] = ()
+    encoder: str = ""
+    num_kernels: int = 0
+    model_id: str = ""
+    action: str = ""
+    participant: str = ""
+    demo_ids: Sequence[str] = ()
+    parameters_yaml: str = ""
+
+
+@dataclass(frozen=True)
+class ModelInfo:
+    """``msg/ModelInfo`` (``created_ns``: nanoseconds since the epoch)."""
+
+    model_id: str
+    encoder: str
+    num_kernels: int
+    dimensions: int
+    frame_id: str
+    joint_names: tuple[str, ...]
+    num_parameters: int
+    num_demonstrations: int
+    typical_duration: float
+    training_rmse: float
+    created_ns: int
+
+    @classmethod
+    def of(cls, stored: StoredModel) -> "ModelInfo":
+        model, metadata = stored.model, stored.metadata
+        return cls(
+            model_id=stored.model_id, encoder=model.name, num_kernels=model.num_kernels, dimensions=model.dim,
+            frame_id=metadata.frame_id, joint_names=metadata.joint_names, num_parameters=int(model.num_parameters),
+            num_demonstrations=metadata.num_demonstrations, typical_duration=model.demos.typical_duration,
+            training_rmse=metadata.training_rmse, created_ns=metadata.created_ns,
+        )
+
+
+@dataclass(frozen=True)
+class LearnResponse:
+    success: bool
+    message: str
+    model: ModelInfo | None = None
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A pose: ``position`` (x, y, z) in metres, ``orientation`` quaternion (x, y, z, w)."""
+
+    position: Sequence[float] = (0.0, 0.0, 0.0)
+    orientation: Sequence[float] = IDENTITY_QUATERNION
+
+
+@dataclass
+class GeneralizeRequest:
+    """``srv/Generalize`` request; ``duration`` in seconds (0: typical), ``rate`` in Hz (0: default)."""
+
+    model_id: str = ""
+    start: Pose = field(default_factory=Pose)
+    goal: Pose = field(default_factory=Pose)
+    start_positions: Sequence[float] = ()
+    goal_positions: Sequence[float] = ()
+    duration: float = 0.0
+    rate: float = 0.0
+    stream: bool = False
+
+
+@dataclass(frozen=True, eq=False)
+class GeneratedTrajectory:
+    """A generalization on a fixed rate: ``t`` (N,) from 0 s, arrays (N, D) per sample.
+
+    ``orientations`` (N, 4) quaternions (x, y, z, w) for Cartesian models, else None;
+    ``covariances`` (N, D, D) where the model has them, else None.
+    """
+
+    model: ModelInfo
+    t: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray
+    accelerations: np.ndarray
+    orientations: np.ndarray | None
+    covariances: np.ndarray | None
+    rate: float
+
+    @property
+    def cartesian(self) -> bool:
+        return self.orientations is not None
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return self.model.joint_names
+
+    @property
+    def frame_id(self) -> str:
+        return self.model.frame_id
+
+    @property
+    def num_samples(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.rate
+
+    def covariances_row_major(self) -> np.ndarray:
+        """The covariances flattened N·D·D, row-major; empty when there are none."""
+        if self.covariances is None:
+            return np.zeros(0)
+        return np.ascontiguousarray(self.covariances, dtype=np.float64).reshape(-1)
+
+
+@dataclass(frozen=True)
+class GeneralizeResponse:
+    success: bool
+    message: str
+    trajectory: GeneratedTrajectory | None = None
+    stream: bool = False
+
+
+@dataclass(frozen=True)
+class DeleteResponse:
+    success: bool
+    message: str
+
+
+# ---------------------------------------------------------------------- field checks
+def _text(name: str, value: object) -> str:
+    if not isinstance(value, str):
+        raise RequestError(f"{name}: expected a string, got {type(value).__name__}")
+    if "\x00" in value:
+        raise RequestError(f"{name}: contains a NUL character")
+    return value
+
+
+def _texts(name: str, values: object) -> list[str]:
+    if isinstance(values, str) or not isinstance(values, (Sequence, np.ndarray)):
+        raise RequestError(f"{name}: expected a list of strings, got {type(values).__name__}")
+    return [_text(f"{name}[{index}]", value) for index, value in enumerate(values)]
+
+
+def _number(name: str, value: object, unit: str) -> float:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
+        raise RequestError(f"{name}: expected a number of {unit}, got {value!r}")
+    number = float(value)
+    if not math.isfinite(number):
+        raise RequestError(f"{name}: {number!r} is not a finite number of {unit}")
+    return number
+
+
+def _vector(name: str, values: object, size: int | None = None, what: str = "values") -> np.ndarray:
+    if isinstance(values, (str, bytes)) or not isinstance(values, (Sequence, np.ndarray)):
+        raise RequestError(f"{name}: expected a list of numbers, got {type(values).__name__}")
+    numbers = []
+    for index, value in enumerate(values):
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
+            raise RequestError(f"{name}[{index}]: expected a number, got {value!r}")
+        numbers.append(float(value))
+    vector = np.array(numbers, dtype=np.float64)
+    if size is not None and vector.shape != (size,):
+        raise RequestError(f"{name}: expected {size} {what}, got {vector.size}")
+    if not np.all(np.isfinite(vector)):
+        index = int(np.flatnonzero(~np.isfinite(vector))[0])
+        raise RequestError(f"{name}[{index}]: {vector[index]!r} is not finite (NaN or inf)")
+    return vector
+
+
+def parse_parameters_yaml(text: object, name: str = "parameters_yaml") -> dict[str, Any]:
+    """A YAML mapping with string keys (empty text: an empty mapping)."""
+    import yaml
+
+    text = _text(name, text)
+    if len(text) > MAX_PARAMETERS_YAML_CHARS:
+        raise RequestError(f"{name}: {len(text)} characters; at most {MAX_PARAMETERS_YAML_CHARS}")
+    if not text.strip():
+        return {}
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        where = getattr(exc, "problem_mark", None)
+        position = f" at line {where.line + 1}, column {where.column + 1}" if where is not None else ""
+        problem = getattr(exc, "problem", None) or type(exc).__name__
+        raise RequestError(f"{name}: not valid YAML{position} ({problem})") from None
+    except (ValueError, TypeError, RecursionError) as exc:
+        raise RequestError(f"{name}: not valid YAML ({type(exc).__name__})") from None
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise RequestError(
+            f"{name}: expected a YAML mapping such as '{{exact_boundaries: true}}', got {type(value).__name__}"
+        )
+    for key in value:
+        if not isinstance(key, str):
+            raise RequestError(f"{name}: key {key!r} is not a string")
+    return value
+
+
+def _segmentation(options: object) -> Segmentation:
+    where = f"parameters_yaml: {SEGMENTATION_KEY}"
+    if not isinstance(options, dict):
+        raise RequestError(f"{where}: expected a mapping, got {type(options).__name__}")
+    known = {"speed_threshold": float, "min_pause": float, "min_length": int, "topic": str, "window": float}
+    values: dict[str, Any] = {}
+    for key, value in options.items():
+        if key not in known:
+            raise RequestError(f"{where}.{key}: unknown; valid: {sorted(known)}")
+        kind = known[key]
+        if kind is str:
+            values[key] = _text(f"{where}.{key}", value) or None
+            continue
+        number = _number(f"{where}.{key}", value, "seconds" if key in ("min_pause", "window") else "units")
+        if kind is int and number != int(number):
+            raise RequestError(f"{where}.{key}: {value!r} must be a whole number of samples")
+        values[key] = int(number) if kind is int else number
+    try:
+        return Segmentation(**values)
+    except ValueError as exc:
+        raise RequestError(f"{where}.{exc}") from None
+
+
+def resolve_bag_path(value: object, roots: Sequence[Path] | None) -> Path:
+    """The bag's real path (symlinks and '..' resolved), checked against ``roots``."""
+    text = _text("bag_path", value).strip()
+    if not text:
+        raise RequestError("bag_path: empty; give a rosbag2 folder or a .mcap/.db3 file")
+    try:
+        path = Path(text).expanduser().resolve()
+    except (OSError, RuntimeError, ValueError) as exc:
+        raise RequestError(f"bag_path: {text!r} cannot be resolved ({exc})") from None
+    if roots is not None and not any(path == root or path.is_relative_to(root) for root in roots):
+        raise RequestError(
+            f"bag_path: {text!r} (resolved {path}) is outside the allowed directories "
+            f"{[str(root) for root in roots]}; add its folder to allowed_bag_dirs"
+        )
+    if not path.exists():
+        raise RequestError(f"bag_path: {path} does not exist")
+    return path
+
+
+# ---------------------------------------------------------------------- learning
+def default_model_id(encoder: str, num_kernels: int, action: str, participant: str) -> str:
+    parts = [encoder, f"K{num_kernels}"] + [part for part in (action, participant) if part]
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", "_".join(parts))[:64]
+
+
+def _bag_error(exc: BagError, filters: Mapping[str, object]) -> RequestError:
+    text = str(exc)
+    if "empty selection" in text:
+        used = [name for name, value in filters.items() if value] or ["topics"]
+        return RequestError(f"{'/'.join(used)}: {text}")
+    if "ids not in" in text:
+        return RequestError(f"demo_ids: {text}")
+    if "unknown topic" in text or "unsupported type" in text or "no topic of a supported type" in text:
+        return RequestError(f"topics: {text}")
+    return RequestError(f"bag_path: {text}")
+
+
+def _check_consistent(demos: Sequence[LabeledDemonstration]) -> None:
+    first = demos[0]
+    for demo in demos[1:]:
+        if demo.axis_names != first.axis_names:
+            raise RequestError(
+                f"topics: demonstrations {first.id!r} and {demo.id!r} have different axes "
+                f"({list(first.axis_names)} vs {list(demo.axis_names)}); select one kind"
+            )
+        if demo.is_cartesian and demo.frame_id != first.frame_id:
+            raise RequestError(
+                f"topics: demonstrations {first.id!r} and {demo.id!r} are in different frames "
+                f"({first.frame_id!r} vs {demo.frame_id!r}); select one frame"
+            )
+
+
+def training_rmse(model: Any, demos: Sequence[Trajectory]) -> float:
+    """Median RMSE between each training demonstration and the model's generation for its ends."""
+    errors = [rmse(model.generate(d.start, d.goal, num_samples=d.num_samples), d) for d in demos]
+    return float(np.median(errors))
+
+
+def learn_model(request: LearnRequest, settings: ServiceSettings, *, now_ns: int | None = None) -> StoredModel:
+    """Read, select, fit: a :class:`StoredModel` for ``request``, or a :class:`RequestError`."""
+    encoder_name = _text("encoder", request.encoder).strip() or settings.default_encoder
+    if encoder_name not in ENCODERS:
+        raise RequestError(f"encoder: {encoder_name!r} is unknown; valid: {sorted(ENCODERS)}")
+    num_kernels = request.num_kernels
+    if isinstance(num_kernels, (bool, np.bool_)) or not isinstance(num_kernels, (int, np.integer)):
+        raise RequestError(f"num_kernels: expected an integer, got {num_kernels!r}")
+    num_kernels = int(num_kernels) or settings.default_num_kernels
+    encoder_class = ENCODERS[encoder_name][0]
+    if not encoder_class.min_kernels <= num_kernels <= encoder_class.max_kernels:
+        raise RequestError(
+            f"num_kernels: {num_kernels} is out of range for {encoder_name}; "
+            f"valid: {encoder_class.min_kernels} to {encoder_class.max_kernels} (0 = default {settings.default_num_kernels})"
+        )
+    options = parse_parameters_yaml(request.parameters_yaml)
+    segmentation = _segmentation(options.pop(SEGMENTATION_KEY)) if SEGMENTATION_KEY in options else None
+    hyperparameters = {**settings.hyperparameters.get(encoder_name, {}), **options}
+    try:
+        encoder = make_encoder(encoder_name, num_kernels, **hyperparameters)
+    except EncoderError as exc:
+        raise RequestError(f"parameters_yaml: {exc}") from None
+    action = _text("action", request.action).strip()
+    participant = _text("participant", request.participant).strip()
+    demo_ids = _texts("demo_ids", request.demo_ids)
+    model_id = _text("model_id", request.model_id).strip() or default_model_id(
+        encoder_name, num_kernels, action, participant)
+    check_model_id(model_id)
+    topics = [topic for topic in _texts("topics", request.topics) if topic.strip()]
+    bag_path = resolve_bag_path(request.bag_path, settings.bag_roots())
+
+    try:
+        if topics:
+            available = list_topics(bag_path)
+            for index, topic in enumerate(topics):
+                if topic not in available:
+                    listing = ", ".join(f"{name} ({kind})" for name, kind in sorted(available.items()))
+                    raise RequestError(f"topics[{index}]: {topic!r} is not in {bag_path}; topics: {listing}")
+        demos = read_demonstrations(
+            bag_path, topics or None, action=action or None, participant=participant or None,
+            ids=demo_ids or None, segmentation=segmentation,
+        )
+    except BagError as exc:
+        raise _bag_error(exc, {"action": action, "participant": participant, "demo_ids": demo_ids}) from None
+    _check_consistent(demos)
+    trajectories = [demo.trajectory for demo in demos]
+    try:
+        model = encoder.fit(trajectories)
+        fit_error = training_rmse(model, trajectories)
+    except (EncoderError, TrajectoryError) as exc:
+        raise RequestError(f"demonstrations ({len(demos)} selected): {exc}") from None
+    first = demos[0]
+    metadata = ModelMetadata(
+        frame_id=(first.frame_id or settings.frame_id) if first.is_cartesian else "",
+        joint_names=tuple(first.axis_names), cartesian=first.is_cartesian, num_demonstrations=len(demos),
+        training_rmse=fit_error, created_ns=time.time_ns() if now_ns is None else int(now_ns),
+        bag_path=str(bag_path), topics=tuple(topics),
+        selection={"action": action, "participant": participant, "demo_ids": demo_ids},
+    )
+    return StoredModel(model_id, model, metadata)
+
+
+# ---------------------------------------------------------------------- generalization
+def _quaternion(name: str, values: object) -> np.ndarray:
+    quaternion = _vector(name, values, 4, "quaternion components (x, y, z, w)")
+    norm = float(np.linalg.norm(quaternion))
+    if norm == 0.0:
+        return np.array(IDENTITY_QUATERNION)
+    return quaternion / norm
+
+
+def _endpoint(name: str, pose: Pose, positions: object, stored: StoredModel) -> np.ndarray:
+    dim, names = stored.model.dim, stored.metadata.joint_names
+    given = _vector(f"{name}_positions", positions)
+    if given.size:
+        if given.size != dim:
+            raise RequestError(
+                f"{name}_positions: expected {dim} values ({', '.join(names)}) for model "
+                f"{stored.model_id!r}, got {given.size}"
+            )
+        return given
+    if not stored.metadata.cartesian:
+        raise RequestError(
+            f"{name}_positions: model {stored.model_id!r} is joint-space; give {dim} joint positions "
+            f"({', '.join(names)})"
+        )
+    if not isinstance(pose, Pose):
+        raise RequestError(f"{name}: expected a Pose, got {type(pose).__name__}")
+    return _vector(f"{name}.position", pose.position, 3, "coordinates (x, y, z)")
+
+
+def _timing(request: GeneralizeRequest, stored: StoredModel, settings: ServiceSettings) -> tuple[int, float]:
+    """Sample count and rate (Hz) with ``t_i = i / rate`` (module docstring)."""
+    duration = _number("duration", request.duration, "seconds")
+    rate = _number("rate", request.rate, "Hz")
+    if duration < 0 or duration > settings.max_duration:
+        raise RequestError(
+            f"duration: {duration!r} s is invalid; valid: 0 (the model's typical "
+            f"{stored.model.demos.typical_duration:.3f} s) or above 0 up to {settings.max_duration:g} s"
+        )
+    if rate < 0 or rate > settings.max_rate:
+        raise RequestError(f"rate: {rate!r} Hz is invalid; valid: 0 (default) or above 0 up to {settings.max_rate:g} Hz")
+    duration = duration or stored.model.demos.typical_duration
+    rate = rate or settings.default_rate or 1.0 / stored.model.demos.sample_period
+    if rate > settings.max_rate:
+        rate = settings.max_rate
+    steps = round(duration * rate)
+    if steps < 1:
+        field_name = "duration" if request.duration and rate >= 1.0 else "rate"
+        raise RequestError(
+            f"{field_name}: {duration!r} s at {rate:g} Hz gives fewer than 2 samples; "
+            "valid: duration times rate of at least 1"
+        )
+    if steps + 1 > settings.max_samples:
+        raise RequestError(
+            f"rate: {duration:g} s at {rate:g} Hz needs {steps + 1} samples; at most {settings.max_samples}"
+        )
+    return steps + 1, rate
+
+
+def slerp_orientations(start: np.ndarray, goal: np.ndarray, fraction: np.ndarray) -> np.ndarray:
+    """Quaternions (x, y, z, w) slerped from ``start`` to ``goal`` at ``fraction`` ∈ [0, 1]."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    key_rotations = Rotation.from_quat(np.vstack([start, goal]))
+    quaternions = Slerp([0.0, 1.0], key_rotations)(np.clip(fraction, 0.0, 1.0)).as_quat()
+    # q and -q are the same rotation: keep the sign of the given start all along the arc
+    # (the shortest arc never turns more than 90 degrees away from it in quaternion space)
+    quaternions[quaternions @ start < 0] *= -1.0
+    return quaternions
+
+
+def path_progress(positions: np.ndarray) -> np.ndarray:
+    """Fraction of the path length covered at each sample (time fraction for a still path)."""
+    steps = np.linalg.norm(np.diff(positions, axis=0), axis=1)
+    total = float(steps.sum())
+    if total <= 1e-12:
+        return np.linspace(0.0, 1.0, positions.shape[0])
+    return np.concatenate([[0.0], np.cumsum(steps) / total])
+
+
+def generate(request: GeneralizeRequest, stored: StoredModel, settings: ServiceSettings) -> GeneratedTrajectory:
+    """The generalization of ``stored`` for ``request`` (validated; :class:`RequestError` if bad)."""
+    start = _endpoint("start", request.start, request.start_positions, stored)
+    goal = _endpoint("goal", request.goal, request.goal_positions, stored)
+    num_samples, rate = _timing(request, stored, settings)
+    duration = (num_samples - 1) / rate
+    try:
+        trajectory = stored.model.generate(start, goal, num_samples=num_samples, duration=duration)
+    except (EncoderError, TrajectoryError) as exc:
+        raise RequestError(f"model_id: {stored.model_id!r} cannot generate this ({exc})") from None
+    t = np.arange(num_samples) / rate
+    positions = np.array(trajectory.positions)
+    velocities = np.gradient(positions, t, axis=0, edge_order=2)
+    accelerations = np.gradient(velocities, t, axis=0, edge_order=2)
+    orientations = None
+    if stored.metadata.cartesian:
+        start_quaternion = _quaternion("start.orientation", getattr(request.start, "orientation", IDENTITY_QUATERNION))
+        goal_quaternion = _quaternion("goal.orientation", getattr(request.goal, "orientation", IDENTITY_QUATERNION))
+        orientations = slerp_orientations(start_quaternion, goal_quaternion, path_progress(positions))
+    covariances = None if trajectory.covariances is None else np.array(trajectory.covariances)
+    if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(velocities))):
+        raise RequestError(f"model_id: {stored.model_id!r} diverged for this start and goal (NaN or inf)")
+    return GeneratedTrajectory(
+        model=ModelInfo.of(stored), t=t, positions=positions, velocities=velocities,
+        accelerations=accelerations, orientations=orientations, covariances=covariances, rate=rate,
+    )
+
+
+# ---------------------------------------------------------------------- the service
+Answer = TypeVar("Answer")
+
+
+class MotionPrimitivesService:
+    """learn / generalize / list / delete over a :class:`ModelStore`, never raising on bad input.
+
+    Thread-safe: learning (slow) runs outside the store's lock, so generalize and list
+    answer while a fit is in progress.
+    """
+
+    def __init__(self, settings: ServiceSettings, *, clock_ns: Callable[[], int] = time.time_ns) -> None:
+        self.settings = settings
+        self.store = ModelStore(settings.model_dir)
+        self.clock_ns = clock_ns
+        for problem in self.store.problems:
+            LOG.warning("model_dir: skipped %s", problem)
+
+    @staticmethod
+    def _guarded(what: str, action: Callable[[], Answer], failure: Callable[[str], Answer]) -> Answer:
+        try:
+            return action()
+        except (RequestError, ModelStoreError) as exc:
+            return failure(str(exc))
+        except (BagError, EncoderError, TrajectoryError) as exc:  # not mapped to a field above
+            return failure(f"{what}: {exc}")
+        except Exception as exc:  # a bug; the service keeps serving
+            LOG.exception("%s failed", what)
+            return failure(f"internal error in {what} ({type(exc).__name__}: {exc}); please report it")
+
+    def learn(self, request: LearnRequest) -> LearnResponse:
+        def run() -> LearnResponse:
+            stored = learn_model(request, self.settings, now_ns=self.clock_ns())
+            self.store.save(stored)
+            info = ModelInfo.of(stored)
+            units = "m" if stored.metadata.cartesian else "joint units"
+            return LearnResponse(True, (
+                f"learned {info.model_id!r}: {info.encoder} K={info.num_kernels} from {info.num_demonstrations} "
+                f"demonstrations, {info.num_parameters} parameters, training RMSE {info.training_rmse:.4g} {units}"
+            ), info)
+
+        return self._guarded("learn", run, lambda message: LearnResponse(False, message))
+
+    def generalize(self, request: GeneralizeRequest) -> GeneralizeResponse:
+        def run() -> GeneralizeResponse:
+            stored = self.store.get(request.model_id)
+            stream = request.stream
+            if not isinstance(stream, (bool, np.bool_)):
+                raise RequestError(f"stream: expected true or false, got {stream!r}")
+            result = generate(request, stored, self.settings)
+            return GeneralizeResponse(True, (
+                f"generated {result.num_samples} samples at {result.rate:g} Hz over {result.t[-1]:.3f} s "
+                f"from {stored.model_id!r}"
+            ), result, bool(stream))
+
+        return self._guarded("generalize", run, lambda message: GeneralizeResponse(False, message))
+
+    def list_models(self) -> list[ModelInfo]:
+        return [ModelInfo.of(stored) for stored in self.store.all()]
+
+    def delete(self, model_id: object) -> DeleteResponse:
+        def run() -> DeleteResponse:
+            self.store.delete(model_id)
+            return DeleteResponse(True, f"deleted {model_id!r}")
+
+        return self._guarded("delete_model", run, lambda message: DeleteResponse(False, message))
+
+
+__all__ = [
+    "MODEL_ID_PATTERN", "DeleteResponse", "GeneralizeRequest", "GeneralizeResponse", "GeneratedTrajectory",
+    "LearnRequest", "LearnResponse", "ModelInfo", "MotionPrimitivesService", "Pose", "RequestError",
+    "ServiceSettings", "generate", "learn_model", "parse_parameters_yaml", "resolve_bag_path",
+]
