@@ -21,7 +21,7 @@ def full_set():
 
 
 def smoothed(z: np.ndarray) -> np.ndarray:
-    """5-sample moving average: the path's height without the 1 mm white tracking noise."""
+    """5-sample moving average: the path's height without the white tracking noise."""
     return np.convolve(z, np.ones(5) / 5, mode="valid")
 
 

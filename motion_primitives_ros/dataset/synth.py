@@ -27,7 +27,7 @@ grid, all movements at once) so that the path's highest point is the action's *a
 
 - pick_and_place: 2 cm + the participant's carrying height (3–6 cm);
 - put_on_top / take_down: the top of the bowl plus the participant's clearance
-  (≈ 3 cm: N(3.2, 0.3) cm habit, clipped to 2.7–3.7 cm, ± 1.5 mm per repetition), so the
+  (≈ 3 cm: N(3.2, 0.3) cm habit, clipped to 2.8–3.7 cm, ± 1 mm per repetition), so the
   movement rises about 3 cm above the end (start) height *whatever the height*;
 - put_inside / take_out: the rim (H) plus the object's 2 cm plus 1.5–3 cm clearance;
 - hide / uncover: over the 3 cm small cube plus 2 cm plus 1.5–3 cm clearance;
@@ -46,10 +46,12 @@ of the object ± 5 mm at the end, start position ± 3 mm; rare outliers (1 %): a
 3 cm higher, shifting the whole movement up. Repetition counts: 3, sometimes 2 (3 %) or
 4 (15 %).
 
-Tracking noise (the paper estimates its motion tracking accuracy at 5 mm): white noise
-of ``WHITE_NOISE`` = 1 mm per axis and sample plus a smooth drift of three sinusoids
-per axis (0.3–1.5 Hz, amplitudes N(0, 0.6) mm). This is more than the sub-millimetre
-noise of the encoder unit tests' data, on purpose.
+Tracking noise (the paper estimates its motion tracking accuracy at 5 mm, with
+anipose's spatiotemporally constrained triangulation and an average of five hand
+keypoints, so what remains is mostly smooth): a drift of three sinusoids per axis
+(0.3–1.5 Hz, amplitudes N(0, ``DRIFT_AMPLITUDE`` = 0.7 mm), about 1.5 mm RMS in 3-D) plus
+white noise of ``WHITE_NOISE`` = 0.3 mm per axis and sample. The white part is what the
+kernel-centre δ rule of the DMP is sensitive to; it is kept below the drift on purpose.
 
 Recording: each participant's session starts on its own day (2022-06-01 + p days,
 09:00 UTC); pairs are recorded together (forward then back, repetition by repetition),
@@ -79,8 +81,8 @@ HAND_HEIGHT = 0.02
 BOWL_FLOOR = 0.01
 FRAME_ID = "table"
 RATE = 100.0
-WHITE_NOISE = 0.001
-DRIFT_AMPLITUDE = 0.0006
+WHITE_NOISE = 0.0003
+DRIFT_AMPLITUDE = 0.0007
 
 #: Action → (target objects, whether the movement returns to S).
 ACTIONS: dict[str, tuple[tuple[str, ...], bool]] = {
@@ -176,7 +178,7 @@ def _participant_plans(participant: int, seed: int) -> tuple[list[_Plan], np.ran
     peak_habit = float(np.clip(0.5 + 0.04 * rng.standard_normal(), 0.42, 0.58))
     skew_habit = float(np.clip(0.05 * rng.standard_normal(), -0.12, 0.12))
     carry = float(rng.uniform(0.03, 0.06))
-    clearance_on_top = float(np.clip(0.032 + 0.003 * rng.standard_normal(), 0.027, 0.037))
+    clearance_on_top = float(np.clip(0.032 + 0.003 * rng.standard_normal(), 0.028, 0.037))
     clearance_rim = float(rng.uniform(0.015, 0.03))
     clearance_hide = float(rng.uniform(0.015, 0.03))
     grasp_habit = rng.normal(0.0, [0.003, 0.003, 0.002])
@@ -196,7 +198,7 @@ def _participant_plans(participant: int, seed: int) -> tuple[list[_Plan], np.ran
                         near[:2] += rng.normal(0.0, 0.003, 2)
                         start, end = (far, near) if returns_to_start(action) else (near, far)
                         if action in ("put_on_top", "take_down"):
-                            apex = far[2] + clearance_on_top + 0.0015 * rng.standard_normal()
+                            apex = far[2] + clearance_on_top + 0.001 * rng.standard_normal()
                         elif action in ("put_inside", "take_out"):
                             apex = HAND_HEIGHT + BOWL_HEIGHTS[target_object] + HAND_HEIGHT + clearance_rim \
                                 + 0.003 * rng.standard_normal()
