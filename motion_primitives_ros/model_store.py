@@ -256,7 +256,10 @@ class ModelStore:
 
 def write_atomically(target: Path, text: str) -> None:
     """Write ``text`` to ``target`` so that a crash leaves the old file or the new one, whole."""
-    descriptor, temporary = tempfile.mkstemp(prefix=_TEMP_PREFIX, suffix=".part", dir=target.parent)
+    try:
+        descriptor, temporary = tempfile.mkstemp(prefix=_TEMP_PREFIX, suffix=".part", dir=target.parent)
+    except OSError as exc:
+        raise ModelStoreError(f"model_dir: cannot write {target} ({exc.strerror})") from None
     try:
         with os.fdopen(descriptor, "w", encoding="utf-8") as handle:
             handle.write(text)

@@ -23,6 +23,7 @@ from __future__ import annotations
 import logging
 import math
 import re
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,6 +46,7 @@ LOG = logging.getLogger(__name__)
 MAX_PARAMETERS_YAML_CHARS = 65_536
 SEGMENTATION_KEY = "segmentation"
 IDENTITY_QUATERNION = (0.0, 0.0, 0.0, 1.0)
+MAX_ABS_POSITION = 1e6
 
 
 class RequestError(ValueError):
@@ -264,7 +266,7 @@ def _vector(name: str, values: object, size: int | None = None, what: str = "val
         raise RequestError(f"{name}: expected {size} {what}, got {vector.size}")
     if not np.all(np.isfinite(vector)):
         index = int(np.flatnonzero(~np.isfinite(vector))[0])
-        raise RequestError(f"{name}[{index}]: {vector[index]!r} is not finite (NaN or inf)")
+        raise RequestError(f"{name}[{index}]: {float(vector[index])!r} is not finite (NaN or inf)")
     return vector
 
 
@@ -358,6 +360,35 @@ def _bag_error(exc: BagError, filters: Mapping[str, object]) -> RequestError:
     return RequestError(f"bag_path: {text}")
 
 
+class _DemonstrationCache:
+    """The last few bag reads, keyed by the file's identity (path, size, mtime) and the selection."""
+
+    def __init__(self, size: int = 4) -> None:
+        self.size = size
+        self._entries: dict[tuple, list[LabeledDemonstration]] = {}
+        self._lock = threading.Lock()
+
+    def read(self, path: Path, topics: list[str], action: str, participant: str, demo_ids: list[str],
+             segmentation: Segmentation | None) -> list[LabeledDemonstration]:
+        status = path.stat()
+        key = (str(path), status.st_size, status.st_mtime_ns, tuple(topics), action, participant, tuple(demo_ids),
+               segmentation)
+        with self._lock:
+            cached = self._entries.get(key)
+        if cached is not None:
+            return list(cached)
+        demos = read_demonstrations(path, topics or None, action=action or None, participant=participant or None,
+                                    ids=demo_ids or None, segmentation=segmentation)
+        with self._lock:
+            self._entries[key] = demos
+            while len(self._entries) > self.size:
+                self._entries.pop(next(iter(self._entries)))
+        return list(demos)
+
+
+_DEMONSTRATIONS = _DemonstrationCache()
+
+
 def _check_consistent(demos: Sequence[LabeledDemonstration]) -> None:
     first = demos[0]
     for demo in demos[1:]:
@@ -417,10 +448,7 @@ def learn_model(request: LearnRequest, settings: ServiceSettings, *, now_ns: int
                 if topic not in available:
                     listing = ", ".join(f"{name} ({kind})" for name, kind in sorted(available.items()))
                     raise RequestError(f"topics[{index}]: {topic!r} is not in {bag_path}; topics: {listing}")
-        demos = read_demonstrations(
-            bag_path, topics or None, action=action or None, participant=participant or None,
-            ids=demo_ids or None, segmentation=segmentation,
-        )
+        demos = _DEMONSTRATIONS.read(bag_path, topics, action, participant, demo_ids, segmentation)
     except BagError as exc:
         raise _bag_error(exc, {"action": action, "participant": participant, "demo_ids": demo_ids}) from None
     _check_consistent(demos)
@@ -444,10 +472,11 @@ def learn_model(request: LearnRequest, settings: ServiceSettings, *, now_ns: int
 # ---------------------------------------------------------------------- generalization
 def _quaternion(name: str, values: object) -> np.ndarray:
     quaternion = _vector(name, values, 4, "quaternion components (x, y, z, w)")
-    norm = float(np.linalg.norm(quaternion))
-    if norm == 0.0:
+    largest = float(np.abs(quaternion).max())
+    if largest == 0.0:
         return np.array(IDENTITY_QUATERNION)
-    return quaternion / norm
+    quaternion = quaternion / largest  # no overflow or underflow in the norm
+    return quaternion / np.linalg.norm(quaternion)
 
 
 def _endpoint(name: str, pose: Pose, positions: object, stored: StoredModel) -> np.ndarray:
@@ -459,7 +488,7 @@ def _endpoint(name: str, pose: Pose, positions: object, stored: StoredModel) -> 
                 f"{name}_positions: expected {dim} values ({', '.join(names)}) for model "
                 f"{stored.model_id!r}, got {given.size}"
             )
-        return given
+        return _bounded(f"{name}_positions", given)
     if not stored.metadata.cartesian:
         raise RequestError(
             f"{name}_positions: model {stored.model_id!r} is joint-space; give {dim} joint positions "
@@ -467,7 +496,16 @@ def _endpoint(name: str, pose: Pose, positions: object, stored: StoredModel) -> 
         )
     if not isinstance(pose, Pose):
         raise RequestError(f"{name}: expected a Pose, got {type(pose).__name__}")
-    return _vector(f"{name}.position", pose.position, 3, "coordinates (x, y, z)")
+    return _bounded(f"{name}.position", _vector(f"{name}.position", pose.position, 3, "coordinates (x, y, z)"))
+
+
+def _bounded(name: str, point: np.ndarray) -> np.ndarray:
+    if np.abs(point).max(initial=0.0) > MAX_ABS_POSITION:
+        index = int(np.argmax(np.abs(point)))
+        raise RequestError(
+            f"{name}[{index}]: {float(point[index])!r} is absurd; valid: within ±{MAX_ABS_POSITION:g} (metres or joint units)"
+        )
+    return point
 
 
 def _timing(request: GeneralizeRequest, stored: StoredModel, settings: ServiceSettings) -> tuple[int, float]:
@@ -515,7 +553,7 @@ def path_progress(positions: np.ndarray) -> np.ndarray:
     """Fraction of the path length covered at each sample (time fraction for a still path)."""
     steps = np.linalg.norm(np.diff(positions, axis=0), axis=1)
     total = float(steps.sum())
-    if total <= 1e-12:
+    if not math.isfinite(total) or total <= 1e-12:
         return np.linspace(0.0, 1.0, positions.shape[0])
     return np.concatenate([[0.0], np.cumsum(steps) / total])
 
@@ -532,16 +570,17 @@ def generate(request: GeneralizeRequest, stored: StoredModel, settings: ServiceS
         raise RequestError(f"model_id: {stored.model_id!r} cannot generate this ({exc})") from None
     t = np.arange(num_samples) / rate
     positions = np.array(trajectory.positions)
-    velocities = np.gradient(positions, t, axis=0, edge_order=2)
-    accelerations = np.gradient(velocities, t, axis=0, edge_order=2)
+    edge_order = 2 if num_samples >= 3 else 1
+    velocities = np.gradient(positions, t, axis=0, edge_order=edge_order)
+    accelerations = np.gradient(velocities, t, axis=0, edge_order=edge_order)
+    if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(velocities))):
+        raise RequestError(f"model_id: {stored.model_id!r} diverged for this start and goal (NaN or inf)")
     orientations = None
     if stored.metadata.cartesian:
         start_quaternion = _quaternion("start.orientation", getattr(request.start, "orientation", IDENTITY_QUATERNION))
         goal_quaternion = _quaternion("goal.orientation", getattr(request.goal, "orientation", IDENTITY_QUATERNION))
         orientations = slerp_orientations(start_quaternion, goal_quaternion, path_progress(positions))
     covariances = None if trajectory.covariances is None else np.array(trajectory.covariances)
-    if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(velocities))):
-        raise RequestError(f"model_id: {stored.model_id!r} diverged for this start and goal (NaN or inf)")
     return GeneratedTrajectory(
         model=ModelInfo.of(stored), t=t, positions=positions, velocities=velocities,
         accelerations=accelerations, orientations=orientations, covariances=covariances, rate=rate,

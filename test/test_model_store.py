@@ -1,0 +1,146 @@
+"""Model store: safe ids, exact round trips, validation on load, atomic writes under SIGKILL."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from motion_primitives_ros import make_encoder
+from motion_primitives_ros.model_store import (
+    ModelMetadata, ModelStore, ModelStoreError, StoredModel, check_model_id, write_atomically,
+)
+from motion_primitives_ros.synthetic import human_like_set
+
+
+def stored_model(model_id: str = "m1", kernels: int = 5, count: int = 3, seed: int = 0) -> StoredModel:
+    demos = human_like_set(count, seed=seed)
+    model = make_encoder("dmp", kernels).fit(demos)
+    metadata = ModelMetadata(frame_id="table", joint_names=("x", "y", "z"), cartesian=True,
+                             num_demonstrations=count, training_rmse=0.001, created_ns=123)
+    return StoredModel(model_id, model, metadata)
+
+
+@pytest.mark.parametrize("model_id", ["a", "pot_dmp", "A-1.b_2", "x" * 64, "-leading-dash"])
+def test_valid_ids_are_accepted(model_id):
+    assert check_model_id(model_id) == model_id
+
+
+@pytest.mark.parametrize("model_id", ["", ".", "..", ".hidden", "../escape", "a/b", "a\\b", "/abs", "x" * 65,
+                                      "sp ace", "nul\x00", "é", 7, None])
+def test_unsafe_ids_are_rejected_naming_the_field(model_id):
+    with pytest.raises(ModelStoreError, match=r"^model_id: .* is not a valid model id"):
+        check_model_id(model_id)
+
+
+def test_save_and_reload_round_trip_exactly(tmp_path):
+    store = ModelStore(tmp_path)
+    original = stored_model()
+    path = store.save(original)
+    assert path == tmp_path.resolve() / "m1.json"
+    reloaded = ModelStore(tmp_path).get("m1")
+    assert reloaded.metadata == original.metadata
+    assert reloaded.model.to_dict() == original.model.to_dict()
+    a = original.model.generate([0.1, 0.2, 0.0], [0.3, 0.1, 0.1])
+    b = reloaded.model.generate([0.1, 0.2, 0.0], [0.3, 0.1, 0.1])
+    np.testing.assert_array_equal(a.positions, b.positions)
+    assert [p.name for p in tmp_path.iterdir()] == ["m1.json"]  # no temporary file left
+
+
+def test_unknown_id_lists_stored_models(tmp_path):
+    store = ModelStore(tmp_path)
+    store.save(stored_model("alpha"))
+    with pytest.raises(ModelStoreError, match=r"^model_id: 'beta' is unknown; stored models: alpha$"):
+        store.get("beta")
+
+
+def test_delete_removes_file_and_entry(tmp_path):
+    store = ModelStore(tmp_path)
+    store.save(stored_model("gone"))
+    store.delete("gone")
+    assert store.ids() == [] and not (tmp_path / "gone.json").exists()
+    with pytest.raises(ModelStoreError, match="unknown"):
+        store.delete("gone")
+
+
+def test_corrupt_files_are_reported_and_skipped_on_start(tmp_path):
+    ModelStore(tmp_path).save(stored_model("good"))
+    good_text = (tmp_path / "good.json").read_text()
+    (tmp_path / "truncated.json").write_text(good_text[: len(good_text) // 2])
+    (tmp_path / "renamed.json").write_text(good_text)  # id inside says "good"
+    document = json.loads(good_text)
+    document["model_id"] = "badmodel"
+    document["model"]["encoder"] = "nosuch"
+    (tmp_path / "badmodel.json").write_text(json.dumps(document))
+    document = json.loads(good_text)
+    document["model_id"] = "nometa"
+    del document["metadata"]["frame_id"]
+    (tmp_path / "nometa.json").write_text(json.dumps(document))
+    (tmp_path / "bad name.json").write_text(good_text)
+    (tmp_path / ".tmp-leftover.part").write_text("partial")
+
+    store = ModelStore(tmp_path)
+    assert store.ids() == ["good"]
+    reasons = {problem.path.name: problem.reason for problem in store.problems}
+    assert set(reasons) == {"truncated.json", "renamed.json", "badmodel.json", "nometa.json", "bad name.json"}
+    assert reasons["truncated.json"].startswith("corrupt JSON")
+    assert reasons["renamed.json"] == "model_id: 'good' does not match the file name 'renamed'"
+    assert reasons["badmodel.json"].startswith("model: encoder: 'nosuch' is unknown")
+    assert reasons["nometa.json"] == "metadata.frame_id: missing"
+    assert "not a valid model id" in reasons["bad name.json"]
+    assert not (tmp_path / ".tmp-leftover.part").exists()
+
+
+CHILD = r"""
+import sys
+from pathlib import Path
+sys.path.insert(0, {test_dir!r})
+from test_model_store import stored_model
+from motion_primitives_ros.model_store import ModelStore
+store = ModelStore({folder!r})
+big = stored_model("victim", kernels=40, count=60, seed=1)   # a few MB of JSON
+print("ready", flush=True)
+while True:
+    store.save(big)
+"""
+
+
+def test_sigkill_while_saving_leaves_previous_model_loadable(tmp_path):
+    folder = tmp_path / "models"
+    previous = stored_model("victim", kernels=5, count=3, seed=0)
+    ModelStore(folder).save(previous)
+    previous_document = json.loads((folder / "victim.json").read_text())
+    child = subprocess.Popen(
+        [sys.executable, "-c", CHILD.format(test_dir=str(Path(__file__).parent), folder=str(folder))],
+        stdout=subprocess.PIPE, text=True,
+    )
+    try:
+        assert child.stdout.readline().strip() == "ready"
+        deadline = time.monotonic() + 20.0
+        while not any(p.name.startswith(".tmp-") for p in folder.iterdir()):  # a write is under way
+            assert time.monotonic() < deadline, "the child never started writing"
+            time.sleep(0.001)
+        os.kill(child.pid, signal.SIGKILL)
+        assert child.wait(timeout=10) == -signal.SIGKILL
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+    store = ModelStore(folder)
+    assert store.problems == [] and store.ids() == ["victim"]
+    loaded = store.get("victim").model.to_dict()
+    # either the previous model or a complete new one, never a mixture
+    assert loaded == previous_document["model"] or loaded["num_kernels"] == 40
+    assert not any(p.name.startswith(".tmp-") for p in folder.iterdir())
+
+
+def test_write_atomically_reports_unwritable_folder(tmp_path):
+    with pytest.raises(ModelStoreError, match=r"^model_dir: cannot write"):
+        write_atomically(tmp_path / "missing" / "x.json", "{}")
