@@ -129,3 +129,8 @@ def test_many_uses_the_start_as_the_target_of_actions_back_to_s():
     cases = {c.target: c for c in protocol.many_demo_cases(items)}
     assert sorted(ids(items, cases["1,1"].train)) == sorted(d.id for d in items[:2] + items[4:6])
     assert len(cases["1,0"].train) == 2 + 2 + 1
+
+
+def test_leave_one_out_human_variance_pairs_the_movements_of_each_action(demos):
+    cases = [c for c in protocol.leave_one_out_cases(demos) if c.participant == "p2"]
+    assert len(protocol.human_variance_pairs(demos, cases)) == 14 * 13 // 2

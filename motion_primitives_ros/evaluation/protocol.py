@@ -183,10 +183,11 @@ def has_grid(demos: Sequence[LabeledDemonstration]) -> bool:
 
 
 def human_variance_pairs(demos: Sequence[LabeledDemonstration], cases: Sequence[Case]) -> list[float]:
-    """d_h between every pair of repetitions of every distinct test target of ``cases``."""
+    """d_h between every pair of repetitions of every distinct test target of ``cases``;
+    for leave-one-out (one test movement per case) between the movements of each action."""
     seen, values = set(), []
     for case in cases:
-        group = tuple(sorted(case.test))
+        group = tuple(sorted(case.test + case.train)) if case.scenario == "leave_one_out" else tuple(sorted(case.test))
         if group in seen or len(group) < 2:
             continue
         seen.add(group)
