@@ -1,0 +1,80 @@
+"""The evaluator end to end on a tiny bag: results.json contract, numbers, restart, plots."""
+
+import json
+
+import numpy as np
+import pytest
+
+from motion_primitives_ros.bags import write_dataset
+from motion_primitives_ros.cli import main
+from motion_primitives_ros.dataset import synth
+from motion_primitives_ros.evaluation import protocol
+from motion_primitives_ros.metrics import rmse
+from motion_primitives_ros import make_encoder
+
+
+@pytest.fixture(scope="module")
+def tiny_bag(tmp_path_factory):
+    demos = [d for d in synth.generate_participant(0) if d.action in ("push", "put_on_top")]
+    path = tmp_path_factory.mktemp("bag") / "tiny.mcap"
+    write_dataset(path, demos)
+    return path, demos
+
+
+def run(bag, out, *extra):
+    return main(["evaluate", str(bag), "--out", str(out), "--models", "dmp,ocp", "--kernels", "5",
+                 "--jobs", "1", *extra])
+
+
+def test_results_follow_the_contract_and_the_numbers_are_right(tiny_bag, tmp_path):
+    bag, demos = tiny_bag
+    assert run(bag, tmp_path, "--no-plots") == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert set(results) == {"dataset", "reconstruction", "generalization", "human_variance", "seds_convergence"}
+    assert results["dataset"]["movements"] == len(demos)
+    assert results["dataset"]["actions"] == ["push", "put_on_top"]
+    rows = {(r["model"], r["K"]): r for r in results["reconstruction"]}
+    assert set(rows) == {("dmp", 5), ("ocp", 5)}
+    for key in ("n", "failed", "median_rmse_m", "q1_rmse_m", "q3_rmse_m", "median_endpoint_error_m",
+                "num_parameters", "fit_time_median_s"):
+        assert key in rows[("dmp", 5)]
+    errors = [rmse(make_encoder("dmp", 5).fit([d.trajectory]).generate(), d.trajectory) for d in demos]
+    assert rows[("dmp", 5)]["n"] == len(demos) and rows[("dmp", 5)]["failed"] == 0
+    assert rows[("dmp", 5)]["median_rmse_m"] == pytest.approx(np.median(errors), rel=1e-9)
+    assert rows[("dmp", 5)]["num_parameters"] == 15
+    general = {(r["scenario"], r["model"]): r for r in results["generalization"]}
+    cases = [c for c in protocol.few_demo_cases(demos) if c.scenario == "interpolation"]
+    assert general[("interpolation", "ocp")]["n"] == sum(len(c.test) for c in cases) > 0
+    assert general[("interpolation", "dmp")]["num_parameters_median"] == pytest.approx(
+        np.median([3 * 5 * len(c.train) for c in cases for _ in c.test]))
+    variance = {v["scenario"]: v for v in results["human_variance"]}
+    assert set(variance) == {"reconstruction", "interpolation", "extrapolation", "many"}
+    assert variance["interpolation"]["n"] == len(protocol.human_variance_pairs(demos, cases))
+    report = (tmp_path / "report.md").read_text()
+    assert "## Generalization: interpolation" in report and "| dmp |" in report
+
+
+def test_a_rerun_reuses_finished_tasks(tiny_bag, tmp_path):
+    bag, _ = tiny_bag
+    assert run(bag, tmp_path, "--no-plots", "--protocol", "reconstruction") == 0
+    files = sorted((tmp_path / "tasks").iterdir())
+    stamps = [f.stat().st_mtime_ns for f in files]
+    assert run(bag, tmp_path, "--no-plots", "--protocol", "reconstruction") == 0
+    assert [f.stat().st_mtime_ns for f in sorted((tmp_path / "tasks").iterdir())] == stamps
+
+
+def test_plots_are_written(tiny_bag, tmp_path):
+    pytest.importorskip("matplotlib")
+    bag, _ = tiny_bag
+    assert run(bag, tmp_path, "--protocol", "reconstruction,few") == 0
+    for name in ("error_reconstruction.png", "error_interpolation.png", "example_reconstruction.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_bad_arguments_are_reported(tiny_bag, tmp_path, capsys):
+    bag, _ = tiny_bag
+    assert main(["evaluate", str(bag), "--out", str(tmp_path), "--protocol", "everything"]) == 2
+    assert "--protocol: 'everything' is not one of" in capsys.readouterr().err
+    assert main(["evaluate", str(bag), "--out", str(tmp_path), "--models", "dnp"]) == 2
+    assert "--models: 'dnp' is unknown" in capsys.readouterr().err
+    assert main(["evaluate", str(tmp_path / "missing.mcap"), "--out", str(tmp_path)]) == 2
