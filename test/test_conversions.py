@@ -209,7 +209,7 @@ def test_srv_fields_are_the_public_contract():
     import dataclasses
 
     def fields(name):
-        return [f.name for f in dataclasses.fields(store().types[name])]
+        return [f.name for f in dataclasses.fields(store().types[name]) if not f.name.startswith("__")]
 
     assert fields("motion_primitives_ros/msg/Learn_Request") == [
         "bag_path", "topics", "encoder", "num_kernels", "model_id", "action", "participant", "demo_ids", "parameters_yaml"]
