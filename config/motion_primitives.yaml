@@ -1,0 +1,28 @@
+# Default parameters of the motion_primitives node (DESIGN §7.2); every one is read-only
+# after start. Use:  ros2 run motion_primitives_ros motion_primitives_node --ros-args
+#   --params-file $(ros2 pkg prefix motion_primitives_ros)/share/motion_primitives_ros/config/motion_primitives.yaml
+motion_primitives:
+  ros__parameters:
+    # folder of the learned models, one <model_id>.json each; reloaded on start
+    model_dir: "~/.ros/motion_primitives/models"
+    # folders learn may read bags from, besides the package's own bags/ (always allowed);
+    # symlinks and '..' are resolved before the check; empty strings are ignored
+    allowed_bag_dirs: [""]
+    # used when a learn request leaves encoder empty / num_kernels 0
+    default_encoder: "dmp"
+    default_num_kernels: 11
+    # frame of Cartesian demonstrations that carry none
+    frame_id: "world"
+    # generalize: samples per second when the request gives 0 (0 = the demonstrations' rate)
+    default_rate: 0.0
+    max_rate: 1000.0        # Hz
+    max_duration: 600.0     # s
+    max_samples: 100000
+    # default hyperparameters per encoder, as YAML mappings; a request's parameters_yaml overrides them
+    hyperparameters:
+      dmp: ""
+      ocp: ""
+      tbgmr: ""
+      tpgmm: ""
+      promp: ""
+      seds: ""
