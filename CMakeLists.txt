@@ -24,7 +24,7 @@ install(DIRECTORY motion_primitives_ros/
   DESTINATION ${PYTHON_INSTALL_DIR}/motion_primitives_ros
   PATTERN "__pycache__" EXCLUDE)
 
-install(PROGRAMS scripts/motion-primitives
+install(PROGRAMS scripts/motion-primitives scripts/motion_primitives_node
   DESTINATION lib/${PROJECT_NAME})
 
 install(DIRECTORY config bags msg srv DESTINATION share/${PROJECT_NAME})
