@@ -9,6 +9,7 @@ import pytest
 
 from motion_primitives_ros.bags import read_demonstrations
 from motion_primitives_ros.cli import main
+from motion_primitives_ros.evaluation import protocol
 from motion_primitives_ros.dataset import synth
 from motion_primitives_ros.dataset.convert import ConvertError, TableLayout, convert_folder
 from motion_primitives_ros.dataset.info import summarize, summarize_demos
@@ -119,9 +120,12 @@ def test_grid_geometry():
     start = synth.target_position("S")
     assert np.isclose(np.linalg.norm(synth.target_position("2,2") - start),
                       np.linalg.norm(synth.target_position("6,2") - start))
-    assert ("1,0", "1,1", "1,2") in synth.orthogonal_triplets(synth.TARGETS)
-    assert ("1,0", "1,1", "1,2") in synth.orthogonal_triplets(synth.targets_for("bowl_small"))
-    assert all(("4,1" not in t and "3,0" not in t) for t in synth.orthogonal_triplets(synth.targets_for("bowl_small")))
+    def triplets(labels):  # the evaluator's notion of an orthogonally connected triplet
+        return protocol.triplets({label: synth.parse_label(label) for label in labels})
+
+    assert ("1,0", "1,1", "1,2") in triplets(synth.TARGETS)
+    assert ("1,0", "1,1", "1,2") in triplets(synth.targets_for("bowl_small"))
+    assert all(("4,1" not in t and "3,0" not in t) for t in triplets(synth.targets_for("bowl_small")))
     with pytest.raises(ValueError, match=r"label: 'x' is not 'S' or a grid label"):
         synth.target_position("x")
 

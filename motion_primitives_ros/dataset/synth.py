@@ -129,18 +129,6 @@ def targets_for(target_object: str) -> tuple[str, ...]:
     return tuple(t for t in TARGETS if not (target_object in BOWL_HEIGHTS and t in BOWL_EXCLUDED))
 
 
-def orthogonal_triplets(labels) -> list[tuple[str, str, str]]:
-    """Triplets (outer, inner, outer) of grid labels one grid step apart on a row or column."""
-    present = {parse_label(label) for label in labels if label != START_LABEL}
-    triplets = []
-    for col, row in sorted(present):
-        for dc, dr in ((1, 0), (0, 1)):
-            if (col + dc, row + dr) in present and (col + 2 * dc, row + 2 * dr) in present:
-                triplets.append((grid_label(col, row), grid_label(col + dc, row + dr),
-                                 grid_label(col + 2 * dc, row + 2 * dr)))
-    return triplets
-
-
 def returns_to_start(action: str) -> bool:
     return ACTIONS[action][1]
 
