@@ -10,6 +10,7 @@ from .ocp import OCPEncoder, OCPModel
 from .tbgmr import TBGMREncoder, TBGMRModel
 from .tpgmm import TPGMMEncoder, TPGMMModel
 from .promp import ProMPEncoder, ProMPModel
+from .seds import SEDSEncoder, SEDSModel
 
 #: name → (encoder class, model class). Other frameworks register here as they land.
 ENCODERS: dict[str, tuple[type[Encoder], type[Model]]] = {
@@ -18,6 +19,7 @@ ENCODERS: dict[str, tuple[type[Encoder], type[Model]]] = {
     "tbgmr": (TBGMREncoder, TBGMRModel),
     "tpgmm": (TPGMMEncoder, TPGMMModel),
     "promp": (ProMPEncoder, ProMPModel),
+    "seds": (SEDSEncoder, SEDSModel),
 }
 
 

@@ -1,0 +1,683 @@
+"""Stable Estimator of Dynamical Systems (Khansari-Zadeh & Billard 2011; paper §3.C;
+DESIGN §4.4), stable by construction and fitted in milliseconds.
+
+Model. In the goal frame (target x* at the origin, x ← x − goal) a first-order
+autonomous system
+
+    ẋ = f(x) = Σ_k h_k(x) A_k x,        h_k(x) = π_k N(x | μ_k, Σ_k) / Σ_j π_j N(x | μ_j, Σ_j),
+
+which is GMR of ẋ given x for a GMM over (x, ẋ) whose velocity block obeys SEDS's
+constraints μ_ẋ,k = A_k μ_k and Σ_ẋx,k = A_k Σ_k. It is globally asymptotically stable
+when every ``A_k + A_kᵀ ≺ 0`` and ``Σ_k ≻ 0`` (SEDS, Theorem 1). The original solves a
+constrained NLP with fmincon (paper: 84–92 % success, about a minute per fit). Here the
+constraints hold by construction:
+
+    A_k = −(B_k B_kᵀ + ε I) + (S_k − S_kᵀ),   B_k lower triangular, S_k strictly lower,
+    Σ_k = L_k L_kᵀ,  L_k lower triangular with diagonal exp(ρ_k),   π = softmax(a),
+
+so V(x) = |x|² decreases along every solution, ``V̇ = Σ_k h_k xᵀ(A_k + A_kᵀ)x ≤ −2ε V``,
+hence ``|x(t)| ≤ |x(0)| e^(−ε t)`` from anywhere: ε (``stability_margin``, 1/s) is a
+guaranteed convergence rate, and the relaxed-time cap ``ln(|x0| / 5 mm) / ε`` is long
+enough by that bound.
+
+Objective (SEDS-MSE): ``J = ½ Σ_n |f(x_n) − ẋ_n|² / Σ_n |ẋ_n|²`` over all samples of
+all demonstrations, in units normalized by the RMS distance to the goal. Its analytic
+gradient: with r_n = f(x_n) − ẋ_n, y_kn = A_k x_n, z_kn = L_k⁻¹(x_n − μ_k) and
+g_kn = c h_kn (y_kn − f_n)·r_n (c the normalization),
+
+    ∂J/∂A_k = c Σ_n h_kn r_n x_nᵀ,   ∂J/∂a_k = Σ_n g_kn,   ∂J/∂μ_k = L_k⁻ᵀ Σ_n g_kn z_kn,
+    ∂J/∂L_k = L_k⁻ᵀ (Σ_n g_kn z_kn z_knᵀ − Σ_n g_kn I)   (lower part; × L_ii for ρ_i),
+    ∂J/∂B_k = −(G_k + G_kᵀ) B_k,   ∂J/∂S_k = G_k − G_kᵀ   with G_k = ∂J/∂A_k.
+
+Fitting (deterministic given ``seed``):
+
+1. velocities by a Savitzky–Golay derivative (``velocity_window`` samples, polynomial
+   order ``velocity_order``; default 9 samples = 90 ms at 100 Hz, cubic) — smooth on
+   the 0.2 mm tracking noise yet unbiased for movements of 0.6–1.3 s;
+2. EM over (x, ẋ) from time-based labels (:mod:`.gmm`); its position marginal gives
+   the gating (π_k, μ_k, Σ_k);
+3. the dynamics step: for a fixed gating J is a convex quadratic in the A_k on the convex
+   set {A : A + Aᵀ ≼ −2εI}; it is minimized over (B, S) by L-BFGS-B on its Gram form
+   (cost independent of the number of samples), starting from the projection of the
+   unconstrained least-squares solution;
+4. the paper's success test (appendix): integrating from the first demonstration's start
+   for its sample times stays within 2 cm of it everywhere and ends within 5 mm;
+5. on failure, L-BFGS-B on all parameters (the full objective above) from there, and the
+   test again; then restarts from the EM gating jittered by ``jitter`` (growing with the
+   attempt), at most ``max_restarts``. A model that never passes is returned with
+   ``fit_report.success`` false (the closest attempt by the test's error).
+
+Generation integrates adaptively (scipy ``solve_ivp``, LSODA by default with the analytic
+Jacobian ∂f/∂x = Σ_k h_k A_k + Σ_k (A_k x) ∇h_kᵀ, ∇h_k = h_k (q_k − Σ_j h_j q_j),
+q_k = −Σ_k⁻¹ (x − μ_k)), so stiff fitted models cannot blow up the way a fixed 10 ms step
+does. ``generate(start, goal)`` integrates for the requested samples (the paper's
+``seds``); ``generate(..., relaxed_time=True)`` until within 5 mm of the goal (``seds*``),
+and :meth:`SEDSModel.relaxed_run` says whether that took 72.5–138 % of the human's time.
+
+Parameter counts. ``num_parameters`` is the paper's: K (1 + ⅔ n (n + 1)) with n = 2D the
+dimension of the state (x, ẋ), i.e. 29K for D = 3 (5K for D = 1, 105K for D = 6, 141K
+for D = 7; rounded to the nearest integer where ⅔ n (n + 1) is fractional, D ≡ 2 mod 3).
+It is not the number of values SEDS-MSE optimizes, which is
+``num_optimized_parameters`` = K (1 + D + D(D + 1)/2 + D²) (prior, μ_k, Σ_k, A_k) =
+19K for D = 3 — also exactly the size of the vector optimized here (a_k, μ_k, L_k,
+B_k with D(D + 1)/2 and S_k with D(D − 1)/2 entries).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar, Mapping, Sequence
+
+import numpy as np
+from scipy import integrate, optimize, signal
+
+from ..trajectory import Trajectory
+from .base import (
+    DemoSummary,
+    Encoder,
+    EncoderError,
+    Hyperparameter,
+    Model,
+    check_demos,
+    decode_array,
+    encode_array,
+)
+from .gmm import fit_gmm, time_based_labels
+
+#: The paper's success test (appendix, SEDS) and its goal ball (motion-tracking accuracy).
+REPRODUCTION_TOLERANCE_M = 0.02
+GOAL_TOLERANCE_M = 0.005
+#: seds* counts a generalization on time when it takes 72.5 %–138 % of the human's time.
+ON_TIME_RANGE = (0.725, 1.38)
+#: A demonstration whose samples all lie this close to its goal does not move.
+MIN_TRAVEL_M = 0.001
+#: Bounds of the optimized covariance scales ρ (normalized units) and prior logits.
+LOG_SCALE_BOUNDS = (float(np.log(0.02)), float(np.log(5.0)))
+LOGIT_BOUND = 30.0
+#: Reported error (JSON-safe, fails the test) when the reproduction cannot be integrated.
+FAILED_INTEGRATION_ERROR_M = 1e9
+#: Integration tolerances: relative, and absolute in metres (far below the 5 mm tests).
+INTEGRATION_RTOL = 1e-5
+INTEGRATION_ATOL_M = 1e-8
+#: Relative decrease of J below which the dynamics step stops (J is ~1e-3 at a good fit).
+DYNAMICS_FTOL = 1e-8
+INTEGRATORS = ("LSODA", "Radau", "BDF", "RK45", "DOP853")
+
+
+# ---------------------------------------------------------------------- counts
+def paper_parameter_count(num_kernels: int, dim: int) -> int:
+    """The paper's K (1 + ⅔ n (n + 1)), n = 2D: 29K for D = 3."""
+    state = 2 * dim
+    return int(round(num_kernels * (1.0 + 2.0 * state * (state + 1) / 3.0)))
+
+
+def optimized_parameter_count(num_kernels: int, dim: int) -> int:
+    """Values SEDS-MSE optimizes: K (1 + D + D(D + 1)/2 + D²)."""
+    return num_kernels * (1 + dim + dim * (dim + 1) // 2 + dim * dim)
+
+
+# ---------------------------------------------------------------------- parameter vector
+@dataclass(frozen=True)
+class ParameterLayout:
+    """Per component the row [a_k, μ_k (D), L_k lower (ρ on the diagonal), B_k lower,
+    S_k strictly lower]; the optimized vector is the K rows flattened."""
+
+    num_kernels: int
+    dim: int
+
+    @property
+    def lower(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.tril_indices(self.dim)
+
+    @property
+    def strict(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.tril_indices(self.dim, -1)
+
+    @property
+    def row_size(self) -> int:
+        d = self.dim
+        return 1 + d + d * (d + 1) + d * (d - 1) // 2
+
+    @property
+    def gating_size(self) -> int:
+        """Entries of a row that shape the gating (a, μ, L); the rest are dynamics (B, S)."""
+        return 1 + self.dim + self.dim * (self.dim + 1) // 2
+
+    def unpack(self, vector: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(logits (K,), means (K, D), L (K, D, D), B (K, D, D), S (K, D, D))."""
+        k, d = self.num_kernels, self.dim
+        rows = vector.reshape(k, self.row_size)
+        (li, lj), (si, sj) = self.lower, self.strict
+        count = li.size
+        offset = 1 + d
+        cholesky = np.zeros((k, d, d))
+        cholesky[:, li, lj] = rows[:, offset : offset + count]
+        diagonal = np.arange(d)
+        cholesky[:, diagonal, diagonal] = np.exp(cholesky[:, diagonal, diagonal])
+        lower = np.zeros((k, d, d))
+        lower[:, li, lj] = rows[:, offset + count : offset + 2 * count]
+        skew = np.zeros((k, d, d))
+        skew[:, si, sj] = rows[:, offset + 2 * count :]
+        return rows[:, 0], rows[:, 1 : 1 + d], cholesky, lower, skew
+
+    def pack(self, logits: np.ndarray, means: np.ndarray, cholesky: np.ndarray,
+             lower: np.ndarray, skew: np.ndarray) -> np.ndarray:
+        (li, lj), (si, sj) = self.lower, self.strict
+        scales = np.array(cholesky)
+        diagonal = np.arange(self.dim)
+        scales[:, diagonal, diagonal] = np.log(scales[:, diagonal, diagonal])
+        return np.concatenate(
+            [logits[:, None], means, scales[:, li, lj], lower[:, li, lj], skew[:, si, sj]], axis=1
+        ).ravel()
+
+    def pack_gradient(self, logits: np.ndarray, means: np.ndarray, cholesky: np.ndarray,
+                      lower: np.ndarray, skew: np.ndarray) -> np.ndarray:
+        (li, lj), (si, sj) = self.lower, self.strict
+        return np.concatenate(
+            [logits[:, None], means, cholesky[:, li, lj], lower[:, li, lj], skew[:, si, sj]], axis=1
+        ).ravel()
+
+    def bounds(self) -> list[tuple[float, float]]:
+        low = np.full((self.num_kernels, self.row_size), -np.inf)
+        high = np.full_like(low, np.inf)
+        li, lj = self.lower
+        diagonal = 1 + self.dim + np.flatnonzero(li == lj)
+        low[:, diagonal], high[:, diagonal] = LOG_SCALE_BOUNDS
+        low[:, 0], high[:, 0] = -LOGIT_BOUND, LOGIT_BOUND
+        return list(zip(low.ravel().tolist(), high.ravel().tolist()))
+
+
+def stable_matrices(lower: np.ndarray, skew: np.ndarray, margin: float) -> np.ndarray:
+    """A_k = −(B_k B_kᵀ + εI) + (S_k − S_kᵀ); A_k + A_kᵀ ≼ −2εI for any B, S."""
+    dim = lower.shape[-1]
+    return -(lower @ np.swapaxes(lower, 1, 2) + margin * np.eye(dim)) + skew - np.swapaxes(skew, 1, 2)
+
+
+def stable_factors(matrices: np.ndarray, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """(B, S) of the nearest stable matrices (Frobenius projection: keep the skew part,
+    clip the symmetric part's eigenvalues to ≤ −ε)."""
+    symmetric = 0.5 * (matrices + np.swapaxes(matrices, 1, 2))
+    values, vectors = np.linalg.eigh(-symmetric - margin * np.eye(matrices.shape[-1]))
+    values = np.maximum(values, 0.0) + 1e-9
+    lower = np.linalg.cholesky(np.einsum("kij,kj,klj->kil", vectors, values, vectors))
+    skew = np.tril(0.5 * (matrices - np.swapaxes(matrices, 1, 2)), -1)
+    return lower, skew
+
+
+def _gating(logits: np.ndarray, means: np.ndarray, cholesky: np.ndarray, positions: np.ndarray):
+    """Responsibilities h (K, N) and whitened offsets z (K, N, D), L⁻¹ (K, D, D)."""
+    inverse = np.linalg.inv(cholesky)
+    whitened = np.einsum("kde,kne->knd", inverse, positions[None] - means[:, None])
+    log_det = np.sum(np.log(np.diagonal(cholesky, axis1=1, axis2=2)), axis=1)
+    log_weights = logits[:, None] - 0.5 * np.sum(whitened**2, axis=-1) - log_det[:, None]
+    log_weights = log_weights - log_weights.max(axis=0, keepdims=True)
+    weights = np.exp(log_weights)
+    return weights / weights.sum(axis=0, keepdims=True), whitened, inverse
+
+
+def mse_objective(vector: np.ndarray, layout: ParameterLayout, positions: np.ndarray,
+                  velocities: np.ndarray, margin: float) -> tuple[float, np.ndarray]:
+    """J and ∂J/∂vector (module doc) for positions and velocities (N, D)."""
+    logits, means, cholesky, lower, skew = layout.unpack(vector)
+    scale = 1.0 / np.sum(velocities**2)
+    h, z, inverse = _gating(logits, means, cholesky, positions)
+    matrices = stable_matrices(lower, skew, margin)
+    predictions = np.einsum("kde,ne->knd", matrices, positions)  # y_kn = A_k x_n
+    field = np.einsum("kn,knd->nd", h, predictions)
+    residual = field - velocities
+    value = 0.5 * scale * float(np.sum(residual**2))
+    g = scale * h * np.einsum("knd,nd->kn", predictions - field, residual)
+    g_sum = g.sum(axis=1)
+    grad_matrices = scale * np.einsum("kn,nd,ne->kde", h, residual, positions)
+    grad_means = np.einsum("ked,ke->kd", inverse, np.einsum("kn,knd->kd", g, z))
+    spread = np.einsum("kn,knd,kne->kde", g, z, z) - g_sum[:, None, None] * np.eye(layout.dim)
+    grad_cholesky = np.swapaxes(inverse, 1, 2) @ spread
+    diagonal = np.arange(layout.dim)
+    grad_cholesky[:, diagonal, diagonal] *= cholesky[:, diagonal, diagonal]
+    grad_lower = -(grad_matrices + np.swapaxes(grad_matrices, 1, 2)) @ lower
+    grad_skew = grad_matrices - np.swapaxes(grad_matrices, 1, 2)
+    return value, layout.pack_gradient(g_sum, grad_means, grad_cholesky, grad_lower, grad_skew)
+
+
+def fit_dynamics(h: np.ndarray, positions: np.ndarray, velocities: np.ndarray, margin: float,
+                 max_iterations: int = 300) -> tuple[np.ndarray, int]:
+    """The dynamics step: the stable A_k (K, D, D) minimizing J for fixed gating h (K, N).
+
+    J(A) = ½ c |Φ W − V|² with Φ_n = [h_1n x_nᵀ … h_Kn x_nᵀ] and W = [A_1ᵀ; …; A_Kᵀ]:
+    its Gram form ½ tr(Wᵀ G W) − tr(Cᵀ W) costs nothing per sample. Returns A and the
+    L-BFGS-B iterations used.
+    """
+    count, dim = positions.shape
+    kernels = h.shape[0]
+    scale = 1.0 / np.sum(velocities**2)
+    design = (h.T[:, :, None] * positions[:, None, :]).reshape(count, kernels * dim)
+    gram, cross = scale * design.T @ design, scale * design.T @ velocities
+    ridge = 1e-9 * np.trace(gram) / gram.shape[0] + 1e-300
+    unconstrained = np.linalg.solve(gram + ridge * np.eye(gram.shape[0]), cross)
+    layout = ParameterLayout(kernels, dim)
+    (li, lj), (si, sj) = layout.lower, layout.strict
+
+    def unpack(vector: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        rows = vector.reshape(kernels, -1)
+        lower, skew = np.zeros((kernels, dim, dim)), np.zeros((kernels, dim, dim))
+        lower[:, li, lj] = rows[:, : li.size]
+        skew[:, si, sj] = rows[:, li.size :]
+        return lower, skew
+
+    def objective(vector: np.ndarray) -> tuple[float, np.ndarray]:
+        lower, skew = unpack(vector)
+        weights = np.swapaxes(stable_matrices(lower, skew, margin), 1, 2).reshape(kernels * dim, dim)
+        product = gram @ weights
+        value = 0.5 * float(np.sum(weights * product)) - float(np.sum(cross * weights))
+        grad = np.swapaxes((product - cross).reshape(kernels, dim, dim), 1, 2)
+        grad_lower = -(grad + np.swapaxes(grad, 1, 2)) @ lower
+        grad_skew = grad - np.swapaxes(grad, 1, 2)
+        return value, np.concatenate([grad_lower[:, li, lj], grad_skew[:, si, sj]], axis=1).ravel()
+
+    lower, skew = stable_factors(np.swapaxes(unconstrained.reshape(kernels, dim, dim), 1, 2), margin)
+    start = np.concatenate([lower[:, li, lj], skew[:, si, sj]], axis=1).ravel()
+    result = optimize.minimize(objective, start, jac=True, method="L-BFGS-B",
+                               options={"maxiter": max_iterations, "ftol": DYNAMICS_FTOL, "gtol": 1e-8})
+    lower, skew = unpack(result.x)
+    return stable_matrices(lower, skew, margin), int(result.nit)
+
+
+# ---------------------------------------------------------------------- the vector field
+@dataclass(frozen=True, eq=False)
+class SEDSDynamics:
+    """f(x) = Σ_k h_k(x) A_k x in the goal frame (metres, seconds)."""
+
+    priors: np.ndarray  # (K,)
+    means: np.ndarray  # (K, D)
+    covariances: np.ndarray  # (K, D, D)
+    matrices: np.ndarray  # (K, D, D)
+
+    def __post_init__(self) -> None:
+        cholesky = np.linalg.cholesky(self.covariances)
+        object.__setattr__(self, "_inverse", np.linalg.inv(cholesky))
+        object.__setattr__(self, "_log_weights", np.log(self.priors)
+                           - np.sum(np.log(np.diagonal(cholesky, axis1=1, axis2=2)), axis=1))
+        object.__setattr__(self, "_precisions", np.linalg.inv(self.covariances))
+
+    def responsibilities(self, positions: np.ndarray) -> np.ndarray:
+        """h (M, K) at positions (M, D)."""
+        whitened = np.einsum("kde,mke->mkd", self._inverse, positions[:, None, :] - self.means[None])
+        log_weights = self._log_weights - 0.5 * np.sum(whitened**2, axis=-1)
+        log_weights -= log_weights.max(axis=1, keepdims=True)
+        weights = np.exp(log_weights)
+        return weights / weights.sum(axis=1, keepdims=True)
+
+    def velocities(self, positions: np.ndarray) -> np.ndarray:
+        """f at positions (M, D) → (M, D)."""
+        positions = np.atleast_2d(positions)
+        h = self.responsibilities(positions)
+        return np.einsum("mk,kde,me->md", h, self.matrices, positions)
+
+    def _rhs(self, _t: float, x: np.ndarray) -> np.ndarray:
+        return self.velocities(x[None])[0]
+
+    def jacobian(self, _t: float, x: np.ndarray) -> np.ndarray:
+        """∂f/∂x (D, D) at one point (module doc)."""
+        h = self.responsibilities(x[None])[0]
+        slopes = -np.einsum("kde,ke->kd", self._precisions, x[None] - self.means)  # ∇ log N_k
+        gradients = h[:, None] * (slopes - h @ slopes)  # ∇h_k
+        outputs = self.matrices @ x  # (K, D)
+        return np.einsum("k,kde->de", h, self.matrices) + outputs.T @ gradients
+
+    def integrate(self, x0: np.ndarray, t: np.ndarray, method: str = "LSODA") -> np.ndarray:
+        """Positions (len(t), D) at times t (t[0] is the time of x0), adaptive steps."""
+        options = {"jac": self.jacobian} if method in ("LSODA", "Radau", "BDF") else {}
+        solution = integrate.solve_ivp(self._rhs, (float(t[0]), float(t[-1])), np.asarray(x0, float),
+                                       method=method, t_eval=t, rtol=INTEGRATION_RTOL, atol=INTEGRATION_ATOL_M, **options)
+        if solution.status < 0 or solution.y.shape[1] != t.size:
+            raise EncoderError(f"integration: {method} failed ({solution.message})")
+        return solution.y.T
+
+    def integrate_until(self, x0: np.ndarray, radius: float, cap: float, period: float,
+                        method: str = "LSODA") -> tuple[np.ndarray, np.ndarray, bool]:
+        """Samples every ``period`` from x0 until the first one within ``radius`` of the
+        origin, or to ``cap`` seconds: (t (M,), positions (M, D), reached)."""
+        x0 = np.asarray(x0, dtype=np.float64)
+        if np.linalg.norm(x0) <= radius:
+            return np.array([0.0, period]), self.integrate(x0, np.array([0.0, period]), method), True
+
+        def inside(_t: float, x: np.ndarray) -> float:
+            return float(x @ x - radius**2)
+
+        inside.terminal, inside.direction = True, -1.0
+        options = {"jac": self.jacobian} if method in ("LSODA", "Radau", "BDF") else {}
+        solution = integrate.solve_ivp(self._rhs, (0.0, cap), x0, method=method, events=inside,
+                                       dense_output=True, rtol=INTEGRATION_RTOL, atol=INTEGRATION_ATOL_M, **options)
+        if solution.status < 0:
+            raise EncoderError(f"integration: {method} failed ({solution.message})")
+        reached = solution.status == 1
+        end = float(solution.t_events[0][0]) if reached else cap
+        count = int(np.ceil(end / period - 1e-9)) + 1
+        t = np.arange(count) * period
+        within = t <= solution.t[-1]
+        positions = np.empty((count, x0.size))
+        positions[within] = solution.sol(t[within]).T
+        if not np.all(within):  # the last sample lies just past the event: integrate on
+            positions[~within] = self.integrate(solution.y[:, -1], np.concatenate(
+                [[solution.t[-1]], t[~within]]), method)[1:]
+        return t, positions, reached
+
+
+def relaxed_time_cap(distance: float, margin: float, radius: float = GOAL_TOLERANCE_M) -> float:
+    """Seconds after which |x| ≤ radius is guaranteed from |x0| = distance, by
+    |x(t)| ≤ |x0| e^(−εt): ln(distance / radius) / ε (plus 1 % and 10 ms)."""
+    return 1.01 * max(float(np.log(max(distance, radius) / radius)), 0.0) / margin + 0.01
+
+
+# ---------------------------------------------------------------------- data
+def savgol_velocities(demo: Trajectory, window: int, order: int) -> np.ndarray:
+    """Savitzky–Golay derivative (N, D) of one demonstration (window shrunk to fit)."""
+    window = min(window, demo.num_samples if demo.num_samples % 2 else demo.num_samples - 1)
+    return signal.savgol_filter(demo.positions, window, min(order, window - 1), deriv=1,
+                                delta=demo.sample_period, axis=0, mode="interp")
+
+
+@dataclass(frozen=True)
+class FitReport:
+    """How a fit went: the paper's success test, attempts (1 + restarts), iterations."""
+
+    success: bool
+    attempts: int
+    iterations: int
+    objective: float
+    max_error_m: float
+    end_error_m: float
+
+    @property
+    def restarts(self) -> int:
+        return self.attempts - 1
+
+    def to_state(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+@dataclass(frozen=True)
+class RelaxedRun:
+    """A ``seds*`` generation: integrated until within 5 mm of the goal (or the cap)."""
+
+    trajectory: Trajectory
+    reached_goal: bool
+    reference_duration: float
+
+    @property
+    def duration_ratio(self) -> float:
+        return self.trajectory.duration / self.reference_duration
+
+    @property
+    def on_time(self) -> bool:
+        """The paper's relaxed-time success: reached, in 72.5 %–138 % of the human's time."""
+        low, high = ON_TIME_RANGE
+        return bool(self.reached_goal and low <= self.duration_ratio <= high)
+
+
+# ---------------------------------------------------------------------- encoder
+_BLAS_CONTROLLER: Any = None
+
+
+def _single_threaded_blas() -> Any:
+    """One BLAS thread during a fit: L-BFGS-B and the tiny matrix products here spend
+    their time synchronizing threads otherwise (a fit took 1 s instead of 76 ms with two
+    busy cores). A ThreadpoolController is built once; entering its limit costs ~10 µs."""
+    global _BLAS_CONTROLLER
+    if _BLAS_CONTROLLER is None:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS_CONTROLLER = ThreadpoolController()
+    return _BLAS_CONTROLLER.limit(limits=1, user_api="blas")
+
+
+class SEDSEncoder(Encoder):
+    name = "seds"
+    min_kernels = 1
+    hyperparameter_specs: ClassVar[Mapping[str, Hyperparameter]] = {
+        "seed": Hyperparameter(0, "seed of the restart jitter (fits are deterministic given it)",
+                               minimum=0, maximum=2**32 - 1),
+        "stability_margin": Hyperparameter(0.05, "ε (1/s): A_k + A_kᵀ ≼ −2εI, guaranteed decay rate",
+                                           minimum=1e-4, maximum=100.0),
+        "max_restarts": Hyperparameter(20, "restarts after the success test fails", minimum=0, maximum=200),
+        "jitter": Hyperparameter(0.3, "relative perturbation of the EM gating per restart",
+                                 minimum=0.0, maximum=3.0),
+        "refinement_iterations": Hyperparameter(100, "L-BFGS-B iterations on all parameters after a "
+                                                "failed test (0: dynamics step only)", minimum=0, maximum=10000),
+        "em_regularization": Hyperparameter(1e-3, "ε of EM over (x, ẋ), in normalized units",
+                                            minimum=0.0, maximum=1.0),
+        "velocity_window": Hyperparameter(9, "Savitzky–Golay window (samples, odd)", minimum=3, maximum=101),
+        "velocity_order": Hyperparameter(3, "Savitzky–Golay polynomial order", minimum=1, maximum=6),
+        "integrator": Hyperparameter("LSODA", "scipy solve_ivp method", choices=INTEGRATORS),
+    }
+    _integers = ("seed", "max_restarts", "refinement_iterations", "velocity_window", "velocity_order")
+
+    def __init__(self, num_kernels: int, **hyperparameters: Any) -> None:
+        super().__init__(num_kernels, **hyperparameters)
+        for key in self._integers:
+            value = self.hyperparameters[key]
+            if value != int(value):
+                raise EncoderError(f"{key}: expected an integer, got {value!r}")
+            self.hyperparameters[key] = int(value)
+        window, order = self.hyperparameters["velocity_window"], self.hyperparameters["velocity_order"]
+        if window % 2 == 0:
+            raise EncoderError(f"velocity_window: must be odd, got {window}")
+        if order >= window:
+            raise EncoderError(f"velocity_order: {order} must be below velocity_window {window}")
+
+    @property
+    def min_samples(self) -> int:
+        return max(self.num_kernels + 1, self.hyperparameters["velocity_order"] + 2)
+
+    @property
+    def margin(self) -> float:
+        return float(self.hyperparameters["stability_margin"])
+
+    # ------------------------------------------------------------------ fitting
+    def fit(self, demos: Sequence[Trajectory]) -> "SEDSModel":
+        with _single_threaded_blas():
+            return self._fit(demos)
+
+    def _fit(self, demos: Sequence[Trajectory]) -> "SEDSModel":
+        demos = check_demos(demos, self.min_samples, self.name)
+        dim, kernels = demos[0].dim, self.num_kernels
+        total = sum(demo.num_samples for demo in demos)
+        if total < (dim + 1) * kernels:
+            raise EncoderError(
+                f"positions: {total} samples in all, but seds with K = {kernels} in {dim}-D needs "
+                f"at least {(dim + 1) * kernels} (D + 1 per component)"
+            )
+        offsets = [demo.positions - demo.goal for demo in demos]
+        for index, x in enumerate(offsets):
+            reach = float(np.max(np.linalg.norm(x, axis=1)))
+            if reach < MIN_TRAVEL_M:
+                raise EncoderError(
+                    f"demos[{index}]: the movement does not move (every sample lies within {reach:.2g} m "
+                    f"of its goal); seds needs at least {MIN_TRAVEL_M} m"
+                )
+        h = self.hyperparameters
+        positions = np.concatenate(offsets)
+        velocities = np.concatenate([savgol_velocities(d, h["velocity_window"], h["velocity_order"]) for d in demos])
+        phase = np.concatenate([(d.t - d.t[0]) / d.duration for d in demos])
+        length = float(np.sqrt(np.mean(np.sum(positions**2, axis=1))))
+        x, v = positions / length, velocities / length  # normalized: A_k keeps its units (1/s)
+        mixture = fit_gmm(np.hstack([x, v]), time_based_labels(phase, kernels),
+                          regularization=h["em_regularization"], max_iterations=100, tolerance=1e-6)
+        gating = (np.log(np.maximum(mixture.priors, 1e-300)), mixture.means[:, :dim],
+                  np.linalg.cholesky(mixture.covariances[:, :dim, :dim]))
+        first = demos[0]
+        return self._optimize(DemoSummary.of(demos), x, v, length, gating, first.positions - first.goal, first.t)
+
+    def _optimize(self, summary: DemoSummary, x: np.ndarray, v: np.ndarray, length: float,
+                  gating: tuple[np.ndarray, ...], first: np.ndarray, first_t: np.ndarray) -> "SEDSModel":
+        h = self.hyperparameters
+        kernels, dim = self.num_kernels, x.shape[1]
+        layout = ParameterLayout(kernels, dim)
+        rng = np.random.default_rng(h["seed"])
+        best: tuple[float, SEDSDynamics, FitReport] | None = None
+        iterations = 0
+        for attempt in range(h["max_restarts"] + 1):
+            logits, means, cholesky = gating
+            if attempt:
+                amount = h["jitter"] * (1.0 + attempt / 5.0)
+                logits = logits + amount * rng.standard_normal(kernels)
+                means = means + amount * np.einsum("kde,ke->kd", cholesky, rng.standard_normal((kernels, dim)))
+                cholesky = cholesky * np.exp(amount * rng.standard_normal((kernels, 1, 1)))
+            responsibilities = _gating(logits, means, cholesky, x)[0]
+            matrices, steps = fit_dynamics(responsibilities, x, v, self.margin)
+            iterations += steps
+            vector = layout.pack(logits, means, cholesky, *stable_factors(matrices, self.margin))
+            candidates = [vector]
+            if h["refinement_iterations"]:
+                candidates.append(None)  # refined lazily, only if the first candidate fails
+            for candidate in candidates:
+                if candidate is None:
+                    result = optimize.minimize(
+                        mse_objective, vector, args=(layout, x, v, self.margin), jac=True, method="L-BFGS-B",
+                        bounds=layout.bounds(),
+                        options={"maxiter": h["refinement_iterations"], "ftol": 1e-10, "gtol": 1e-8},
+                    )
+                    iterations += int(result.nit)
+                    candidate = result.x
+                dynamics = self._physical(layout, candidate, length)
+                try:
+                    reproduction = dynamics.integrate(first[0], first_t - first_t[0], h["integrator"])
+                    errors = np.linalg.norm(reproduction - first, axis=1)
+                    max_error, end_error = float(errors.max()), float(errors[-1])
+                except EncoderError:
+                    max_error = end_error = FAILED_INTEGRATION_ERROR_M
+                success = max_error < REPRODUCTION_TOLERANCE_M and end_error < GOAL_TOLERANCE_M
+                report = FitReport(success, attempt + 1, iterations,
+                                   mse_objective(candidate, layout, x, v, self.margin)[0], max_error, end_error)
+                score = max(max_error / REPRODUCTION_TOLERANCE_M, end_error / GOAL_TOLERANCE_M)
+                if best is None or score < best[0]:
+                    best = (score, dynamics, report)
+                if success:
+                    return SEDSModel(self, summary, dynamics, report)
+        assert best is not None
+        _, dynamics, report = best
+        report = FitReport(False, h["max_restarts"] + 1, iterations, report.objective,
+                           report.max_error_m, report.end_error_m)
+        return SEDSModel(self, summary, dynamics, report)
+
+    def _physical(self, layout: ParameterLayout, vector: np.ndarray, length: float) -> SEDSDynamics:
+        logits, means, cholesky, lower, skew = layout.unpack(vector)
+        priors = np.exp(logits - logits.max())
+        covariances = length**2 * (cholesky @ np.swapaxes(cholesky, 1, 2))
+        return SEDSDynamics(priors / priors.sum(), length * means, covariances,
+                            stable_matrices(lower, skew, self.margin))
+
+
+# ---------------------------------------------------------------------- model
+class SEDSModel(Model):
+    """A globally stable vector field, moved to each commanded goal."""
+
+    encoder: SEDSEncoder
+
+    def __init__(self, encoder: SEDSEncoder, demos: DemoSummary, dynamics: SEDSDynamics, report: FitReport) -> None:
+        super().__init__(encoder, demos)
+        kernels, dim = encoder.num_kernels, demos.dim
+        shapes = {"priors": (kernels,), "means": (kernels, dim), "covariances": (kernels, dim, dim),
+                  "matrices": (kernels, dim, dim)}
+        for name, shape in shapes.items():
+            array = getattr(dynamics, name)
+            if array.shape != shape:
+                raise EncoderError(f"state.{name}: expected shape {shape}, got {array.shape}")
+            array.setflags(write=False)
+        if np.any(dynamics.priors <= 0) or not np.isclose(dynamics.priors.sum(), 1.0, rtol=0, atol=1e-9):
+            raise EncoderError("state.priors: must be positive and sum to 1")
+        symmetric = dynamics.matrices + np.swapaxes(dynamics.matrices, 1, 2)
+        if np.max(np.linalg.eigvalsh(symmetric)) >= 0:
+            raise EncoderError("state.matrices: A_k + A_kᵀ must be negative definite for every k (not stable)")
+        if np.min(np.linalg.eigvalsh(dynamics.covariances)) <= 0:
+            raise EncoderError("state.covariances: must be positive definite")
+        self.dynamics = dynamics
+        self.fit_report = report
+
+    @property
+    def num_parameters(self) -> int:
+        """The paper's count, 29K for D = 3 (module doc)."""
+        return paper_parameter_count(self.num_kernels, self.dim)
+
+    @property
+    def num_optimized_parameters(self) -> int:
+        return optimized_parameter_count(self.num_kernels, self.dim)
+
+    @property
+    def optimization_success(self) -> bool:
+        return self.fit_report.success
+
+    # ------------------------------------------------------------------ generation
+    def generate(
+        self,
+        start: Sequence[float] | np.ndarray | None = None,
+        goal: Sequence[float] | np.ndarray | None = None,
+        *,
+        num_samples: int | None = None,
+        duration: float | None = None,
+        relaxed_time: bool = False,
+    ) -> Trajectory:
+        """As :meth:`Model.generate`; with ``relaxed_time`` (``seds*``) integrate until
+        within 5 mm of the goal instead, at the demonstrations' sample period
+        (``num_samples`` / ``duration`` then only set the human reference of
+        :meth:`relaxed_run`)."""
+        if not relaxed_time:
+            return super().generate(start, goal, num_samples=num_samples, duration=duration)
+        return self.relaxed_run(start, goal, num_samples=num_samples, duration=duration).trajectory
+
+    def relaxed_run(
+        self,
+        start: Sequence[float] | np.ndarray | None = None,
+        goal: Sequence[float] | np.ndarray | None = None,
+        *,
+        num_samples: int | None = None,
+        duration: float | None = None,
+    ) -> RelaxedRun:
+        """The ``seds*`` run and its verdict against the human reference duration, which
+        follows the timing rules (reconstruction: the first demonstration's duration)."""
+        reconstruct = start is None and goal is None
+        start = self.demos.starts[0] if start is None else self._point("start", start)
+        goal = self.demos.goals[0] if goal is None else self._point("goal", goal)
+        reference = self.sample_times(num_samples=num_samples, duration=duration, reconstruct=reconstruct)
+        offset = start - goal
+        cap = relaxed_time_cap(float(np.linalg.norm(offset)), self.encoder.margin)
+        t, positions, reached = self.dynamics.integrate_until(
+            offset, GOAL_TOLERANCE_M, cap, self.demos.sample_period, self.hyperparameters["integrator"]
+        )
+        positions = positions + goal
+        if self.hyperparameters["exact_boundaries"]:
+            from .tracking import track_samples
+
+            positions = track_samples(t, positions, start, goal)
+        return RelaxedRun(Trajectory(t, positions), bool(reached), float(reference[-1] - reference[0]))
+
+    def _generate(self, start: np.ndarray, goal: np.ndarray, t: np.ndarray) -> np.ndarray:
+        times = t - t[0]
+        return self.dynamics.integrate(start - goal, times, self.hyperparameters["integrator"]) + goal
+
+    # ------------------------------------------------------------------ persistence
+    def _state(self) -> dict[str, Any]:
+        d = self.dynamics
+        return {
+            "priors": encode_array(d.priors),
+            "means": encode_array(d.means),
+            "covariances": encode_array(d.covariances),
+            "matrices": encode_array(d.matrices),
+            "fit_report": self.fit_report.to_state(),
+        }
+
+    @classmethod
+    def _from_state(cls, encoder: Encoder, demos: DemoSummary, state: Mapping[str, Any]) -> "SEDSModel":
+        for key in ("priors", "means", "covariances", "matrices", "fit_report"):
+            if key not in state:
+                raise EncoderError(f"state: missing field {key!r}")
+        arrays = {key: decode_array(state[key], f"state.{key}") for key in ("priors", "means", "covariances", "matrices")}
+        try:
+            report = FitReport(**dict(state["fit_report"]))
+        except TypeError as exc:
+            raise EncoderError(f"state.fit_report: {exc}") from None
+        try:
+            dynamics = SEDSDynamics(**arrays)
+        except np.linalg.LinAlgError:
+            raise EncoderError("state.covariances: must be positive definite") from None
+        return cls(encoder, demos, dynamics, report)  # type: ignore[arg-type]
