@@ -548,7 +548,7 @@ class SEDSEncoder(Encoder):
                     max_error = end_error = FAILED_INTEGRATION_ERROR_M
                 success = max_error < REPRODUCTION_TOLERANCE_M and end_error < GOAL_TOLERANCE_M
                 report = FitReport(success, attempt + 1, iterations,
-                                   mse_objective(candidate, layout, x, v, self.margin)[0], max_error, end_error)
+                                   float(mse_objective(candidate, layout, x, v, self.margin)[0]), max_error, end_error)
                 score = max(max_error / REPRODUCTION_TOLERANCE_M, end_error / GOAL_TOLERANCE_M)
                 if best is None or score < best[0]:
                     best = (score, dynamics, report)
@@ -645,6 +645,7 @@ class SEDSModel(Model):
             offset, GOAL_TOLERANCE_M, cap, self.demos.sample_period, self.hyperparameters["integrator"]
         )
         positions = positions + goal
+        positions[0] = start  # the integration starts there; keep it free of rounding
         if self.hyperparameters["exact_boundaries"]:
             from .tracking import track_samples
 
@@ -652,8 +653,9 @@ class SEDSModel(Model):
         return RelaxedRun(Trajectory(t, positions), bool(reached), float(reference[-1] - reference[0]))
 
     def _generate(self, start: np.ndarray, goal: np.ndarray, t: np.ndarray) -> np.ndarray:
-        times = t - t[0]
-        return self.dynamics.integrate(start - goal, times, self.hyperparameters["integrator"]) + goal
+        positions = self.dynamics.integrate(start - goal, t - t[0], self.hyperparameters["integrator"]) + goal
+        positions[0] = start  # the integration starts there; keep it free of rounding
+        return positions
 
     # ------------------------------------------------------------------ persistence
     def _state(self) -> dict[str, Any]:
