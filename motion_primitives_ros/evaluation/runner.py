@@ -8,8 +8,9 @@ finished task is never computed twice.
 Variants that share a fit are produced from the same model: ``+exact`` is the
 boundary-exact tracking of DESIGN §4.6 applied to the generated mean (what
 ``make_encoder(..., exact_boundaries=True)`` does), ``seds*`` is SEDS integrated with
-relaxed time (success when within 5 mm of the goal and 72.5–138 % of the human's
-duration; its error is then the RMS after down-sampling the longer trajectory, as d_h).
+relaxed time (``SEDSModel.relaxed_run``: success when within 5 mm of the goal in
+72.5–138 % of the human's duration; its error is then the RMS after down-sampling the
+longer trajectory, as for d_h).
 """
 
 from __future__ import annotations
@@ -31,8 +32,6 @@ from ..encoders.tracking import track_samples
 from ..metrics import endpoint_error, human_variance, rmse
 from . import protocol
 
-RELAXED_DURATION_RANGE = (0.725, 1.38)
-CONVERGENCE_RADIUS_M = 0.005
 
 
 @dataclass(frozen=True)
@@ -133,14 +132,12 @@ def _outputs(model: Any, spec: ModelSpec, test: LabeledDemonstration) -> dict[st
         elif variant == "exact":
             output = generated.positions if model.boundary_exact else track_samples(
                 generated.t, generated.positions, target.start, target.goal)
-        else:  # relaxed: SEDS* (paper §4.2.2)
-            relaxed = model.generate(target.start, target.goal, relaxed_time=True)
-            ratio = relaxed.duration / target.duration
-            within = float(np.linalg.norm(relaxed.positions[-1] - target.goal)) <= CONVERGENCE_RADIUS_M
-            converged = within and RELAXED_DURATION_RANGE[0] <= ratio <= RELAXED_DURATION_RANGE[1]
-            record.update(duration_ratio=float(ratio), endpoint_converged=bool(converged),
-                          rmse_m=human_variance(relaxed, target) if converged else None,
-                          endpoint_error_m=endpoint_error(relaxed, target) if converged else None)
+        else:  # relaxed: SEDS*, the model's own verdict (within 5 mm, 72.5–138 % of the time)
+            run = model.relaxed_run(target.start, target.goal, num_samples=target.num_samples)
+            converged = run.on_time
+            record.update(duration_ratio=float(run.duration_ratio), endpoint_converged=bool(converged),
+                          rmse_m=human_variance(run.trajectory, target) if converged else None,
+                          endpoint_error_m=endpoint_error(run.trajectory, target) if converged else None)
             results[variant] = record
             continue
         record.update(rmse_m=rmse(output, target), endpoint_error_m=endpoint_error(output, target))
