@@ -62,6 +62,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--quick", action="store_true", help="one participant, K in {3, 7, 11}: a few minutes")
     parser.add_argument("--variants", action="store_true",
                         help="also the appendix's DMP/OCP generalization variants (end-point, distance)")
+    parser.add_argument("--seds-many", action="store_true",
+                        help="also fit SEDS on the many-demo sets (slow: 15–25 s per fit)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     parser.set_defaults(run=run)
 
@@ -81,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
         participants = participants[:1]
         demos = [d for d in demos if d.participant in participants]
     kernels = args.kernels or (QUICK_KERNELS if args.quick else tuple(range(3, 12)))
-    specs = default_specs(kernels, variants=args.variants)
+    specs = default_specs(kernels, variants=args.variants, seds_many=args.seds_many)
     if args.models:
         unknown = [m for m in args.models if m not in ENCODERS]
         if unknown:
