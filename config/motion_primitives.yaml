@@ -18,7 +18,9 @@ motion_primitives:
     max_rate: 1000.0        # Hz
     max_duration: 600.0     # s
     max_samples: 100000
-    # default hyperparameters per encoder, as YAML mappings; a request's parameters_yaml overrides them
+    # default hyperparameters per encoder: each a *string* holding a YAML mapping, e.g.
+    #   dmp: "{exact_boundaries: true}"   (a nested mapping here would become undeclared
+    #   parameters hyperparameters.seds.* and be ignored); a request's parameters_yaml overrides them
     hyperparameters:
       dmp: ""
       ocp: ""

@@ -1,81 +1,174 @@
 """The rclpy node, in-process: services, latched topics, setpoint streaming, concurrency, entry point.
 
-Skipped without ROS 2 (no rclpy); written for a sourced Jazzy with this package built.
+Skipped without ROS 2 (no rclpy), and when this package's generated interfaces
+(``motion_primitives_ros.srv``) are not importable, i.e. it is not built with colcon or the
+source tree shadows the installed package. Written for a sourced Jazzy with this package
+built; every node gets its own namespace so parallel runs and other nodes do not interfere.
 """
 
 from __future__ import annotations
 
+import itertools
+import os
+import signal
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
+import motion_primitives_ros  # noqa: E402
+
+try:
+    from motion_primitives_ros.srv import DeleteModel, Generalize, Learn, ListModels  # noqa: E402
+except ImportError as exc:  # rclpy present, package not built (or the source tree imported first)
+    pytest.skip(
+        f"motion_primitives_ros.srv is not importable ({exc}); motion_primitives_ros came from "
+        f"{Path(motion_primitives_ros.__file__).parent} — build the package with colcon, source "
+        "install/setup.bash and run the tests so that the installed package is imported",
+        allow_module_level=True)
+
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from nav_msgs.msg import Path as PathMessage  # noqa: E402
 from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.signals import uninstall_signal_handlers  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from motion_primitives_ros import node as node_module  # noqa: E402
 from motion_primitives_ros.resources import bags_dir  # noqa: E402
-from motion_primitives_ros.srv import DeleteModel, Generalize, Learn, ListModels  # noqa: E402
 
 SAMPLE_BAG = str(bags_dir() / "sample_synth.mcap")
 TIMEOUT = 30.0
+_NAMESPACES = itertools.count()
+
+
+def unique_namespace() -> str:
+    return f"/mp_test_{os.getpid()}_{next(_NAMESPACES)}"
 
 
 def wait_for(predicate, timeout: float = TIMEOUT, what: str = "condition") -> None:
     deadline = time.monotonic() + timeout
     while not predicate():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        assert time.monotonic() < deadline, f"timed out after {timeout} s waiting for {what}"
         time.sleep(0.01)
 
 
-class Harness:
-    """The node and a client node on one MultiThreadedExecutor spinning in a thread."""
+def stamp_ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
-    def __init__(self, model_dir) -> None:
+
+class Client:
+    """A client node in its own context, spun by a MultiThreadedExecutor in a thread."""
+
+    def __init__(self, name: str, server: str) -> None:
+        self.server = server  # fully qualified name of the motion_primitives node
         self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = node_module.MotionPrimitivesNode(context=self.context, parameter_overrides=[
-            Parameter("model_dir", Parameter.Type.STRING, str(model_dir)),
-            Parameter("default_num_kernels", Parameter.Type.INTEGER, 5),
-        ])
-        self.client_node = rclpy.create_node("motion_primitives_test_client", context=self.context)
-        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
-        self.executor.add_node(self.node)
-        self.executor.add_node(self.client_node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
+        rclpy.init(context=self.context)  # not the default context: no signal handlers
+        self.node = None
+        self.executor = None
+        self.thread = None
+        try:
+            self.node = rclpy.create_node(name, context=self.context)
+            self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
+            self.executor.add_node(self.node)
+            self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+            self.thread.start()
+        except BaseException:
+            self.close()
+            raise
         self.clients = {}
 
     def call(self, srv_type, name: str, request, timeout: float = TIMEOUT):
         future = self.call_async(srv_type, name, request)
         wait_for(future.done, timeout, f"{name} to answer")
+        assert future.exception() is None, future.exception()
         return future.result()
 
     def call_async(self, srv_type, name: str, request):
         if name not in self.clients:
-            self.clients[name] = self.client_node.create_client(srv_type, f"/motion_primitives/{name}")
+            self.clients[name] = self.node.create_client(srv_type, f"{self.server}/{name}")
         client = self.clients[name]
-        assert client.wait_for_service(timeout_sec=TIMEOUT), f"/motion_primitives/{name} not available"
+        assert client.wait_for_service(timeout_sec=TIMEOUT), f"{self.server}/{name} not available"
+        return client.call_async(request)
+
+    def subscribe(self, msg_type, topic: str, qos):
+        received = []
+        self.node.create_subscription(msg_type, f"{self.server}/{topic}", received.append, qos)
+        return received
+
+    def close(self) -> None:
+        if self.executor is not None:
+            self.executor.shutdown()
+        if self.node is not None:
+            self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        if self.thread is not None:
+            self.thread.join(timeout=10)
+
+
+class Harness(Client):
+    """The motion_primitives node (own context and namespace) and a client node, one executor."""
+
+    def __init__(self, model_dir) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = None
+        self.client_node = None
+        self.executor = None
+        self.thread = None
+        try:
+            self.node = node_module.MotionPrimitivesNode(
+                context=self.context, namespace=unique_namespace(), parameter_overrides=[
+                    Parameter("model_dir", Parameter.Type.STRING, str(model_dir)),
+                    Parameter("default_num_kernels", Parameter.Type.INTEGER, 5),
+                ])
+            self.client_node = rclpy.create_node("motion_primitives_test_client", context=self.context)
+            self.executor = MultiThreadedExecutor(num_threads=node_module.EXECUTOR_THREADS + 2, context=self.context)
+            self.executor.add_node(self.node)
+            self.executor.add_node(self.client_node)
+            self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+            self.thread.start()
+        except BaseException:
+            self.close()
+            raise
+        self.server = self.node.get_fully_qualified_name()
+        self.clients = {}
+
+    def subscribe(self, msg_type, topic: str, qos):
+        received = []
+        self.client_node.create_subscription(msg_type, f"{self.server}/{topic}", received.append, qos)
+        return received
+
+    def call_async(self, srv_type, name: str, request):
+        if name not in self.clients:
+            self.clients[name] = self.client_node.create_client(srv_type, f"{self.server}/{name}")
+        client = self.clients[name]
+        assert client.wait_for_service(timeout_sec=TIMEOUT), f"{self.server}/{name} not available"
         return client.call_async(request)
 
     def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.client_node.destroy_node()
+        if self.executor is not None:
+            self.executor.shutdown()
+        for node in (self.node, self.client_node):
+            if node is not None:
+                node.destroy_node()
         rclpy.try_shutdown(context=self.context)
-        self.thread.join(timeout=10)
+        if self.thread is not None:
+            self.thread.join(timeout=10)
 
 
 @pytest.fixture
 def harness(tmp_path):
     harness = Harness(tmp_path / "models")
-    yield harness
-    harness.close()
+    try:
+        yield harness
+    finally:
+        harness.close()
 
 
 def learn_request(**fields) -> Learn.Request:
@@ -98,15 +191,18 @@ def generalize_request(**fields) -> Generalize.Request:
     return request
 
 
-def test_parameters_are_declared_with_descriptions_and_ranges(harness):
+def test_parameters_are_declared_read_only_with_descriptions_and_ranges(harness):
     node = harness.node
     assert node.get_name() == "motion_primitives"
     assert node.get_parameter("default_num_kernels").value == 5
     descriptor = node.describe_parameter("default_num_kernels")
-    assert descriptor.description and descriptor.integer_range[0].from_value == 1
-    assert descriptor.integer_range[0].to_value == 50
+    assert descriptor.description and descriptor.read_only
+    assert (descriptor.integer_range[0].from_value, descriptor.integer_range[0].to_value) == (1, 50)
     assert node.describe_parameter("max_rate").floating_point_range[0].to_value == 10000.0
     assert node.get_parameter("allowed_bag_dirs").type_ == Parameter.Type.STRING_ARRAY
+    assert node.get_parameter("hyperparameters.seds").type_ == Parameter.Type.STRING
+    result = node.set_parameters([Parameter("max_rate", Parameter.Type.DOUBLE, 5.0)])[0]
+    assert not result.successful and "read-only" in result.reason
 
 
 def test_learn_generalize_list_delete_and_latched_topics(harness):
@@ -114,6 +210,7 @@ def test_learn_generalize_list_delete_and_latched_topics(harness):
     assert learned.success, learned.message
     assert (learned.model.model_id, learned.model.encoder, learned.model.num_kernels) == ("pot_dmp", "dmp", 5)
     assert list(learned.model.joint_names) == ["x", "y", "z"] and learned.model.frame_id == "table"
+    assert learned.model.created.sec > 0
 
     answer = harness.call(Generalize, "generalize", generalize_request())
     assert answer.success, answer.message
@@ -128,18 +225,20 @@ def test_learn_generalize_list_delete_and_latched_topics(harness):
     assert len(point.velocities) == 3 and len(point.accelerations) == 3
     assert len(answer.covariances) == 0  # DMP has none
 
-    received = {"path": [], "trajectory": []}
-    harness.client_node.create_subscription(PathMessage, "/motion_primitives/path",
-                                            received["path"].append, node_module.LATCHED_QOS)
-    harness.client_node.create_subscription(JointTrajectory, "/motion_primitives/joint_trajectory",
-                                            received["trajectory"].append, node_module.LATCHED_QOS)
-    wait_for(lambda: received["path"] and received["trajectory"], what="the latched topics")
-    assert len(received["path"][-1].poses) == 41 and len(received["trajectory"][-1].points) == 41
+    # Subscribed after the publication: only transient local ("latched") delivers it.
+    paths = harness.subscribe(PathMessage, "path", node_module.LATCHED_QOS)
+    trajectories = harness.subscribe(JointTrajectory, "joint_trajectory", node_module.LATCHED_QOS)
+    wait_for(lambda: paths and trajectories, what="the latched topics")
+    assert stamp_ns(paths[-1].header.stamp) == stamp_ns(answer.path.header.stamp)
+    assert len(paths[-1].poses) == 41 and len(trajectories[-1].points) == 41
 
     models = harness.call(ListModels, "list_models", ListModels.Request()).models
     assert [m.model_id for m in models] == ["pot_dmp"]
     deleted = harness.call(DeleteModel, "delete_model", DeleteModel.Request(model_id="pot_dmp"))
-    assert deleted.success and harness.call(ListModels, "list_models", ListModels.Request()).models == []
+    assert deleted.success, deleted.message
+    assert harness.call(ListModels, "list_models", ListModels.Request()).models == []
+    again = harness.call(DeleteModel, "delete_model", DeleteModel.Request(model_id="pot_dmp"))
+    assert not again.success  # a failure after a success: logged at another severity, node keeps serving
 
 
 def test_bad_requests_answer_with_the_field_and_the_node_keeps_serving(harness):
@@ -150,7 +249,7 @@ def test_bad_requests_answer_with_the_field_and_the_node_keeps_serving(harness):
     bad = harness.call(Generalize, "generalize", generalize_request(model_id="missing"))
     assert not bad.success and bad.message.startswith("model_id: 'missing' is unknown")
     assert bad.path.poses == [] and bad.trajectory.points == []
-    assert harness.call(Learn, "learn", learn_request()).success
+    assert harness.call(Learn, "learn", learn_request()).success  # success after failures, same call site
     bad = harness.call(Generalize, "generalize", generalize_request(start_positions=[1.0, 2.0]))
     assert bad.message.startswith("start_positions: expected 3 values")
     bad = harness.call(Generalize, "generalize", generalize_request(rate=-1.0))
@@ -160,66 +259,145 @@ def test_bad_requests_answer_with_the_field_and_the_node_keeps_serving(harness):
 
 def test_setpoints_stream_at_the_rate_and_the_next_request_cancels(harness):
     assert harness.call(Learn, "learn", learn_request()).success
-    setpoints = []
-    harness.client_node.create_subscription(PoseStamped, "/motion_primitives/setpoint", setpoints.append, 10)
-    time.sleep(0.5)  # discovery of the setpoint subscription
-    answer = harness.call(Generalize, "generalize", generalize_request(stream=True, rate=20.0))
-    assert answer.success
-    wait_for(lambda: len(setpoints) >= 17, what="17 setpoints (0.8 s at 20 Hz)")
-    time.sleep(0.3)
-    assert len(setpoints) == 17
-    stamps = [p.header.stamp.sec * 1_000_000_000 + p.header.stamp.nanosec for p in setpoints]
-    assert [b - a for a, b in zip(stamps, stamps[1:])] == [50_000_000] * 16
-    assert setpoints[-1].pose.position.x == pytest.approx(answer.path.poses[-1].pose.position.x)
+    setpoints = harness.subscribe(PoseStamped, "setpoint", 10)
+    # ~/setpoint is volatile: wait until the subscription is matched, not for a fixed time.
+    wait_for(lambda: harness.node.setpoint_publisher.get_subscription_count() >= 1, what="setpoint discovery")
 
-    setpoints.clear()
+    answer = harness.call(Generalize, "generalize", generalize_request(stream=True, rate=20.0))
+    assert answer.success, answer.message
+    planned = [stamp_ns(p.header.stamp) for p in answer.path.poses]
+    assert len(planned) == 17  # 0.8 s at 20 Hz
+
+    def streamed(stamps):
+        return [p for p in list(setpoints) if stamp_ns(p.header.stamp) in stamps]
+
+    wait_for(lambda: len(streamed(set(planned))) >= 17, what="17 setpoints")
+    wait_for(lambda: not harness.node.streaming, what="the stream to end")
+    got = streamed(set(planned))
+    assert [stamp_ns(p.header.stamp) for p in got] == planned  # each once, in order
+    assert [b - a for a, b in zip(planned, planned[1:])] == [50_000_000] * 16
+    assert got[-1].pose.position.x == pytest.approx(answer.path.poses[-1].pose.position.x)
+
     long = generalize_request(stream=True, rate=10.0)
     long.duration.sec, long.duration.nanosec = 5, 0
-    assert harness.call(Generalize, "generalize", long).success
-    wait_for(lambda: len(setpoints) >= 3, what="the long stream to start")
+    long_answer = harness.call(Generalize, "generalize", long)
+    assert long_answer.success and len(long_answer.path.poses) == 51
+    long_stamps = {stamp_ns(p.header.stamp) for p in long_answer.path.poses}
+    wait_for(lambda: len(streamed(long_stamps)) >= 3, what="the long stream to start")
     assert harness.call(Generalize, "generalize", generalize_request()).success  # cancels it
-    count = len(setpoints)
-    time.sleep(0.5)
-    assert len(setpoints) <= count + 1 and len(setpoints) < 20 and not harness.node.streaming
+    assert not harness.node.streaming
+    count = len(streamed(long_stamps))
+    time.sleep(1.0)  # 10 periods: a running stream would add about 10
+    assert len(streamed(long_stamps)) <= count + 2 < 51  # one more tick, one in flight at most
 
 
 def test_a_long_learn_does_not_block_list_or_generalize(harness):
     assert harness.call(Learn, "learn", learn_request()).success
-    slow = learn_request(encoder="tpgmm", num_kernels=11, action="pick_and_place", participant="", model_id="slow")
-    learning = harness.call_async(Learn, "learn", slow)
-    time.sleep(0.2)
-    started = time.monotonic()
-    assert harness.call(ListModels, "list_models", ListModels.Request()).models
-    assert harness.call(Generalize, "generalize", generalize_request()).success
-    answered = time.monotonic() - started
-    assert not learning.done(), "the learn finished too fast to show anything; use a slower one"
-    assert answered < 1.0
-    wait_for(learning.done, 120, "the slow learn")
-    assert learning.result().success, learning.result().message
+    entered, release = threading.Semaphore(0), threading.Event()
+    learning_now = []
+    original = harness.node.service.learn
 
+    def blocked_learn(request):  # a learn that lasts until the test releases it
+        learning_now.append(request.model_id)
+        entered.release()
+        try:
+            assert release.wait(TIMEOUT)
+            return original(request)
+        finally:
+            learning_now.remove(request.model_id)
 
-def test_entry_point_serves_and_shuts_down_cleanly(tmp_path):
-    status = []
-    thread = threading.Thread(target=lambda: status.append(node_module.main(
-        ["--ros-args", "-p", f"model_dir:={tmp_path / 'models'}"])), daemon=True)
-    thread.start()
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    client_node = rclpy.create_node("entry_point_client", context=context)
-    executor = MultiThreadedExecutor(context=context)
-    executor.add_node(client_node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
+    harness.node.service.learn = blocked_learn
     try:
-        client = client_node.create_client(ListModels, "/motion_primitives/list_models")
-        assert client.wait_for_service(timeout_sec=TIMEOUT)
-        future = client.call_async(ListModels.Request())
-        wait_for(future.done, what="list_models from the entry point's node")
-        assert future.result().models == []
+        first = harness.call_async(Learn, "learn", learn_request(model_id="slow"))
+        assert entered.acquire(timeout=TIMEOUT), "the learn callback did not start"
+        second = harness.call_async(Learn, "learn", learn_request(model_id="slower"))
+        # While the first learn is held: list and generalize answer (reentrant group) ...
+        assert [m.model_id for m in harness.call(ListModels, "list_models", ListModels.Request()).models] == ["pot_dmp"]
+        assert harness.call(Generalize, "generalize", generalize_request()).success
+        # ... and the second learn has not started (learn group is mutually exclusive).
+        assert not entered.acquire(timeout=0.5) and learning_now == ["slow"]
+        assert not first.done() and not second.done()
     finally:
-        executor.shutdown()
-        client_node.destroy_node()
-        rclpy.try_shutdown(context=context)
-    rclpy.shutdown()  # the default context main() initialized: what Ctrl-C does
-    thread.join(timeout=TIMEOUT)
-    assert not thread.is_alive() and status == [0]
+        release.set()
+    wait_for(lambda: first.done() and second.done(), what="both learns")
+    assert first.result().success and second.result().success
+    models = harness.call(ListModels, "list_models", ListModels.Request()).models
+    assert [m.model_id for m in models] == ["pot_dmp", "slow", "slower"]
+
+
+def test_entry_point_serves_and_ends_with_0_on_shutdown(tmp_path):
+    """main() in the main thread (rclpy.init installs signal handlers there), a client in another;
+    rclpy.shutdown() of the default context ends the spin as a signal does."""
+    namespace = unique_namespace()
+    outcome = {}
+
+    def client_side() -> None:
+        try:
+            wait_for(rclpy.ok, what="main() to initialize the default context")
+            client = Client("entry_point_client", f"{namespace}/motion_primitives")
+            try:
+                outcome["models"] = list(client.call(ListModels, "list_models", ListModels.Request()).models)
+            finally:
+                client.close()
+        except BaseException as exc:  # reported below, in the main thread
+            outcome["error"] = exc
+        finally:
+            if rclpy.ok():  # signal handlers can only be restored from the main thread (below)
+                rclpy.shutdown(uninstall_handlers=False)
+
+    helper = threading.Thread(target=client_side, daemon=True)
+    helper.start()
+    status = node_module.main(["motion_primitives_node", "--ros-args", "-r", f"__ns:={namespace}",
+                               "-p", f"model_dir:={tmp_path / 'models'}"])
+    uninstall_signal_handlers()  # what rclpy.init(args=...) in main() installed for the default context
+    helper.join(timeout=TIMEOUT)
+    assert not helper.is_alive()
+    assert "error" not in outcome, outcome.get("error")
+    assert outcome["models"] == [] and status == 0
+
+
+#: the entry point as `ros2 run` starts it, with Python's own SIGINT handler even when this test
+#: runs with SIGINT ignored (a background job), as in a terminal
+ENTRY_POINT = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+               "from motion_primitives_ros.node import main; sys.exit(main())")
+
+
+def _node_process(tmp_path, namespace: str, *extra: str) -> subprocess.Popen:
+    package_parent = str(Path(motion_primitives_ros.__file__).resolve().parent.parent)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [package_parent, os.environ.get("PYTHONPATH")])))
+    return subprocess.Popen(
+        [sys.executable, "-c", ENTRY_POINT, "--ros-args", "-r", f"__ns:={namespace}",
+         "-p", f"model_dir:={tmp_path / 'models'}", *extra],
+        cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_entry_point_process_exits_0_on_signal(tmp_path, signum):
+    namespace = unique_namespace()
+    process = _node_process(tmp_path, namespace)
+    try:
+        client = Client("signal_client", f"{namespace}/motion_primitives")
+        try:
+            assert client.call(ListModels, "list_models", ListModels.Request()).models == []
+        finally:
+            client.close()
+        process.send_signal(signum)
+        output, _ = process.communicate(timeout=TIMEOUT)
+        assert process.returncode == 0, output
+        assert "Traceback" not in output, output
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
+
+
+def test_entry_point_process_exits_2_on_a_bad_parameter(tmp_path):
+    process = _node_process(tmp_path, unique_namespace(), "-p", "default_num_kernels:=99")
+    try:
+        output, _ = process.communicate(timeout=TIMEOUT)
+        assert process.returncode == 2, output
+        assert "default_num_kernels" in output
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
