@@ -29,4 +29,13 @@ install(PROGRAMS scripts/motion-primitives scripts/motion_primitives_node
 
 install(DIRECTORY config bags msg srv DESTINATION share/${PROJECT_NAME})
 
+if(BUILD_TESTING)
+  # `colcon test` runs the rclpy node tests against the built interfaces, and the
+  # ROS-free service tests, from the install space.
+  find_package(ament_cmake_pytest REQUIRED)
+  ament_add_pytest_test(test_node test/test_node.py TIMEOUT 300)
+  ament_add_pytest_test(test_service test/test_service.py TIMEOUT 300)
+  ament_add_pytest_test(test_conversions test/test_conversions.py TIMEOUT 120)
+endif()
+
 ament_package()

@@ -31,7 +31,9 @@
   <exec_depend>python3-yaml</exec_depend>
   <!-- rosbags and mcap come from pip: see README, "ROS 2 workspace". -->
 
+  <test_depend>ament_cmake_pytest</test_depend>
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
 
   <member_of_group>rosidl_interface_packages</member_of_group>
 
