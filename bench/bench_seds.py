@@ -1,7 +1,10 @@
 """SEDS figures of issue 5: optimization success (the paper's test) per K, fit time,
 restarts used, and relaxed-time convergence from random starts.
 
-    /opt/mpvenv/bin/python bench/bench_seds.py [--movements 100] [--kernels 3-7] [--seed 0]
+    /opt/mpvenv/bin/python bench/bench_seds.py [--movements 100] [--kernels 3-7] [--seed 0] [--many 0]
+
+``--many N`` also fits N many-demo cases (one per action) of synthetic participant p01
+(``evaluation.protocol.many_demo_cases``) at the smallest K: success, attempts, seconds.
 
 Movements are ``synthetic.human_like_set`` (smooth, 0.2 mm noise, 60–130 samples at
 100 Hz). The paper's MATLAB/fmincon SEDS: 84–92 % success, about a minute per fit.
@@ -29,6 +32,7 @@ def main() -> None:
     parser.add_argument("--kernels", type=kernel_range, default=kernel_range("3-7"))
     parser.add_argument("--seed", type=int, default=0, help="seed of the movement set")
     parser.add_argument("--starts", type=int, default=20, help="relaxed-time starts per model (first 10 models)")
+    parser.add_argument("--many", type=int, default=0, help="many-demo cases of participant p01 to probe")
     args = parser.parse_args()
     movements = human_like_set(args.movements, seed=args.seed)
     lengths = np.array([m.num_samples for m in movements])
@@ -62,6 +66,26 @@ def main() -> None:
                 relaxed_total += 1
                 relaxed_reached += bool(run.reached_goal and np.linalg.norm(run.trajectory.goal - goal) <= 0.005)
     print(f"relaxed time: {relaxed_reached}/{relaxed_total} runs from random starts within 30 cm ended within 5 mm")
+    if args.many:
+        many_demo_probe(args.many, min(args.kernels))
+
+
+def many_demo_probe(count: int, kernels: int) -> None:
+    from motion_primitives_ros.dataset import synth
+    from motion_primitives_ros.evaluation.protocol import many_demo_cases
+
+    demos = synth.generate_participant(0)
+    first_per_action: dict[str, object] = {}
+    for case in many_demo_cases(demos):
+        first_per_action.setdefault(case.action, case)
+    encoder = make_encoder("seds", kernels)
+    print(f"many-demo cases of p01 at K = {kernels}: action, demos, success, attempts, max/end error, seconds")
+    for case in list(first_per_action.values())[:count]:
+        train = [demos[i].trajectory for i in case.train]  # type: ignore[attr-defined]
+        began = time.perf_counter()
+        report = encoder.fit(train).fit_report
+        print(f"  {case.action:16s} {len(train):3d}  {report.success!s:5s}  {report.attempts:2d}  "  # type: ignore[attr-defined]
+              f"{report.max_error_m:.4f} / {report.end_error_m:.4f}  {time.perf_counter() - began:6.1f}")
 
 
 if __name__ == "__main__":

@@ -15,12 +15,14 @@ from motion_primitives_ros.encoders.seds import (
     GOAL_TOLERANCE_M,
     ParameterLayout,
     RelaxedRun,
+    ReproductionTargets,
     SEDSDynamics,
     fit_dynamics,
     mse_objective,
     optimized_parameter_count,
     paper_parameter_count,
     relaxed_time_cap,
+    reproduction_objective,
     stable_factors,
     stable_matrices,
 )
@@ -97,6 +99,22 @@ def test_gradient_matches_finite_differences():
         assert np.linalg.norm(analytic - numeric) <= 1e-5 * np.linalg.norm(analytic)
 
 
+def test_reproduction_gradient_matches_finite_differences():
+    rng = np.random.default_rng(4)
+    demos = human_like_set(2, seed=6)
+    offsets = [(d.positions - d.goal) / 0.1 for d in demos]  # two demos of different lengths
+    assert len(offsets[0]) != len(offsets[1])
+    for kernels, dim in ((3, 3), (2, 1)):
+        layout = ParameterLayout(kernels, dim)
+        data = ReproductionTargets.of([x[:, :dim] for x in offsets], 0.01)
+        vector = 0.3 * rng.standard_normal(kernels * layout.row_size)
+        vector.reshape(kernels, -1)[:, 1 : 1 + dim] = offsets[0][rng.integers(len(offsets[0]), size=kernels), :dim]
+        value, analytic = reproduction_objective(vector, layout, data, 0.05)
+        assert 0 < value < 1e9
+        numeric = optimize.approx_fprime(vector, lambda p: reproduction_objective(p, layout, data, 0.05)[0], 1e-7)
+        assert np.linalg.norm(analytic - numeric) <= 1e-5 * np.linalg.norm(analytic)
+
+
 def test_dynamics_step_beats_every_other_stable_choice_for_its_gating():
     demo = human_like_set(1, seed=7)[0]
     x = (demo.positions - demo.goal) / 0.1
@@ -131,14 +149,19 @@ def _check_paper_test(models, movements):
         assert errors.max() < 0.02 and errors[-1] < 0.005
 
 
-@pytest.mark.parametrize("kernels", [4, 5, 6, 7])
+@pytest.mark.parametrize("kernels", [3, 4, 5, 6, 7])
 def test_every_fit_passes_the_paper_test(fitted, movements, kernels):
     _check_paper_test(fitted[kernels], movements)
 
 
-@pytest.mark.xfail(reason="issue 5 target unmet at K = 3: 92.5 % on 40 movements (bench/bench_seds.py)", strict=False)
-def test_every_fit_passes_the_paper_test_with_three_kernels(fitted, movements):
-    _check_paper_test(fitted[3], movements)
+def test_reproduction_stage_rescues_a_fit_the_mse_optimum_fails():
+    demo = human_like_set(100, seed=0)[39]  # K = 3: the MSE fits miss by 2.5 cm after 21 attempts
+    mse_only = make_encoder("seds", 3, reproduction_weight=0.0, max_restarts=2).fit([demo])
+    assert not mse_only.optimization_success and mse_only.fit_report.max_error_m > 0.02
+    model = make_encoder("seds", 3, max_restarts=2).fit([demo])
+    assert model.optimization_success, model.fit_report
+    errors = np.linalg.norm(model.generate().positions - demo.positions, axis=1)
+    assert errors.max() < 0.02 and errors[-1] < 0.005
 
 
 def test_fits_are_deterministic_given_the_seed(movements):
@@ -150,15 +173,25 @@ def test_fits_are_deterministic_given_the_seed(movements):
 
 def test_restarts_are_bounded_and_reported():
     demo = human_like_set(1, seed=2)[0]
-    model = make_encoder("seds", 1, max_restarts=2, refinement_iterations=0).fit([demo])
+    model = make_encoder("seds", 1, max_restarts=2, refinement_iterations=0, reproduction_iterations=0).fit([demo])
     assert not model.optimization_success  # one linear system cannot bend like a human
     assert model.fit_report.attempts == 3 and model.fit_report.restarts == 2
     assert np.linalg.eigvalsh(model.dynamics.matrices[0] + model.dynamics.matrices[0].T).max() < 0
 
 
+def test_many_demonstration_fits_get_the_smaller_restart_bound():
+    demos = human_like_set(3, seed=8)
+    encoder = make_encoder("seds", 1, many_demos=3, max_restarts_many=1, refinement_iterations=0,
+                           reproduction_iterations=0)
+    assert encoder.restarts_for(2) == 20 and encoder.restarts_for(3) == 1
+    model = encoder.fit(demos)
+    assert not model.optimization_success and model.fit_report.attempts == 2
+    assert make_encoder("seds", 1, max_restarts=0).restarts_for(100) == 0  # never above max_restarts
+
+
 def test_joint_space_and_several_demonstrations():
     demos = human_like_set(3, seed=4, dim=6)
-    model = make_encoder("seds", 4).fit(demos)
+    model = make_encoder("seds", 4, max_restarts=2).fit(demos)  # shape and stability here, not success
     assert model.dim == 6 and model.num_parameters == 4 * 105
     assert np.linalg.eigvalsh(model.dynamics.matrices + np.swapaxes(model.dynamics.matrices, 1, 2)).max() < 0
     start, goal = demos[1].start + 0.05, demos[1].goal

@@ -43,9 +43,25 @@ Fitting (deterministic given ``seed``):
 4. the paper's success test (appendix): integrating from the first demonstration's start
    for its sample times stays within 2 cm of it everywhere and ends within 5 mm;
 5. on failure, L-BFGS-B on all parameters (the full objective above) from there, and the
-   test again; then restarts from the EM gating jittered by ``jitter`` (growing with the
-   attempt), at most ``max_restarts``. A model that never passes is returned with
-   ``fit_report.success`` false (the closest attempt by the test's error).
+   test again;
+6. on failure, the reproduction stage: L-BFGS-B on ``J + β P`` (``reproduction_weight``
+   β = 10) from the attempt's closest candidate, where P is the integrated-trajectory error
+   of every training demonstration from its own start (:func:`reproduction_objective`:
+   explicit Euler, ``REPRODUCTION_SUBSTEPS`` steps per sample, gradient by the discrete
+   adjoint), stopped as soon as the test passes (checked every ``REPRODUCTION_CHECK``
+   iterations). The MSE optimum misses where a small velocity error adds up along the
+   path: with K = 3 it leaves the start at 0.2–0.5 m/s where the human moves at
+   0.02–0.04 m/s and stays 2–3 cm ahead; P penalizes exactly that;
+7. then restarts from the EM gating jittered by ``jitter`` (growing with the attempt), at
+   most ``max_restarts`` — or ``max_restarts_many`` (2) for a fit on ``many_demos`` (10)
+   or more demonstrations: the pooled model of a many-demo set (40–100 demonstrations of
+   one action to different goals, synthetic participant p01) misses its first
+   demonstration by 2.7–3.6 cm at K = 3, and that demonstration is not atypical (the
+   median over the training demonstrations is 4.8–9.0 cm, none within 2 cm); the
+   optimizer is not stopping early either (3× the iterations: 3.6 → 3.4 cm), so 21
+   attempts of several seconds each only cost time. A model that never
+   passes is returned with ``fit_report.success`` false (the closest attempt by the
+   test's error).
 
 Generation integrates adaptively (scipy ``solve_ivp``, LSODA by default with the analytic
 Jacobian ∂f/∂x = Σ_k h_k A_k + Σ_k (A_k x) ∇h_kᵀ, ∇h_k = h_k (q_k − Σ_j h_j q_j),
@@ -101,6 +117,14 @@ INTEGRATION_RTOL = 1e-5
 INTEGRATION_ATOL_M = 1e-8
 #: Relative decrease of J below which the dynamics step stops (J is ~1e-3 at a good fit).
 DYNAMICS_FTOL = 1e-8
+#: The reproduction objective's Euler integration counts as diverged beyond this many
+#: normalized lengths from the goal, and then returns this value with a zero gradient.
+DIVERGED = 1e3
+DIVERGED_OBJECTIVE = 1e10
+#: Euler steps per sample period in the reproduction objective.
+REPRODUCTION_SUBSTEPS = 2  # 5 ms at 100 Hz: half the cost of 4, the same success (98–100 % at K = 3, 4)
+#: The reproduction stage checks the paper's test every this many L-BFGS-B iterations.
+REPRODUCTION_CHECK = 10
 INTEGRATORS = ("LSODA", "Radau", "BDF", "RK45", "DOP853")
 
 
@@ -215,20 +239,20 @@ def _gating(logits: np.ndarray, means: np.ndarray, cholesky: np.ndarray, positio
     return weights / weights.sum(axis=0, keepdims=True), whitened, inverse
 
 
-def mse_objective(vector: np.ndarray, layout: ParameterLayout, positions: np.ndarray,
-                  velocities: np.ndarray, margin: float) -> tuple[float, np.ndarray]:
-    """J and ∂J/∂vector (module doc) for positions and velocities (N, D)."""
+def _field_vjp(vector: np.ndarray, layout: ParameterLayout, positions: np.ndarray,
+               cotangent: np.ndarray, margin: float,
+               matrices: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """f at positions (N, D) and ∂/∂vector of Σ_n cotangent_n · f(x_n) (module doc, with
+    the cotangent in place of c r_n)."""
     logits, means, cholesky, lower, skew = layout.unpack(vector)
-    scale = 1.0 / np.sum(velocities**2)
     h, z, inverse = _gating(logits, means, cholesky, positions)
-    matrices = stable_matrices(lower, skew, margin)
+    if matrices is None:
+        matrices = stable_matrices(lower, skew, margin)
     predictions = np.einsum("kde,ne->knd", matrices, positions)  # y_kn = A_k x_n
     field = np.einsum("kn,knd->nd", h, predictions)
-    residual = field - velocities
-    value = 0.5 * scale * float(np.sum(residual**2))
-    g = scale * h * np.einsum("knd,nd->kn", predictions - field, residual)
+    g = h * np.einsum("knd,nd->kn", predictions - field, cotangent)
     g_sum = g.sum(axis=1)
-    grad_matrices = scale * np.einsum("kn,nd,ne->kde", h, residual, positions)
+    grad_matrices = np.einsum("kn,nd,ne->kde", h, cotangent, positions)
     grad_means = np.einsum("ked,ke->kd", inverse, np.einsum("kn,knd->kd", g, z))
     spread = np.einsum("kn,knd,kne->kde", g, z, z) - g_sum[:, None, None] * np.eye(layout.dim)
     grad_cholesky = np.swapaxes(inverse, 1, 2) @ spread
@@ -236,7 +260,95 @@ def mse_objective(vector: np.ndarray, layout: ParameterLayout, positions: np.nda
     grad_cholesky[:, diagonal, diagonal] *= cholesky[:, diagonal, diagonal]
     grad_lower = -(grad_matrices + np.swapaxes(grad_matrices, 1, 2)) @ lower
     grad_skew = grad_matrices - np.swapaxes(grad_matrices, 1, 2)
-    return value, layout.pack_gradient(g_sum, grad_means, grad_cholesky, grad_lower, grad_skew)
+    return field, layout.pack_gradient(g_sum, grad_means, grad_cholesky, grad_lower, grad_skew)
+
+
+def mse_objective(vector: np.ndarray, layout: ParameterLayout, positions: np.ndarray,
+                  velocities: np.ndarray, margin: float) -> tuple[float, np.ndarray]:
+    """J and ∂J/∂vector (module doc) for positions and velocities (N, D)."""
+    scale = 1.0 / np.sum(velocities**2)
+    logits, means, cholesky, lower, skew = layout.unpack(vector)
+    h = _gating(logits, means, cholesky, positions)[0]
+    field = np.einsum("kn,kde,ne->nd", h, stable_matrices(lower, skew, margin), positions)
+    residual = field - velocities
+    return 0.5 * scale * float(np.sum(residual**2)), _field_vjp(vector, layout, positions, scale * residual, margin)[1]
+
+
+@dataclass(frozen=True)
+class ReproductionTargets:
+    """Demonstrations (goal frame, normalized units) for the reproduction objective:
+    ``starts`` (M, D), ``targets`` (M, T, D) padded, ``mask`` (M, T), sample period ``dt``."""
+
+    starts: np.ndarray
+    targets: np.ndarray
+    mask: np.ndarray
+    dt: float
+
+    @classmethod
+    def of(cls, demos: Sequence[np.ndarray], dt: float) -> "ReproductionTargets":
+        length = max(len(d) for d in demos)
+        targets = np.zeros((len(demos), length, demos[0].shape[1]))
+        mask = np.zeros((len(demos), length))
+        for index, demo in enumerate(demos):
+            targets[index, : len(demo)], mask[index, : len(demo)] = demo, 1.0
+        return cls(targets[:, 0].copy(), targets, mask, dt)
+
+
+def reproduction_objective(vector: np.ndarray, layout: ParameterLayout, data: ReproductionTargets,
+                           margin: float, substeps: int = 4) -> tuple[float, np.ndarray]:
+    """P = ½ Σ_m Σ_n |x_m(t_n) − d_mn|² / Σ |d_mn|² and ∂P/∂vector, with x_m the explicit
+    Euler integration (``substeps`` per sample period) of every demonstration from its start
+    at once; the gradient by the discrete adjoint λ_s = ∂P/∂x_s + (I + δ ∂f/∂x_s)ᵀ λ_(s+1),
+    ∂P/∂θ = δ Σ_s λ_(s+1)ᵀ ∂f(x_s)/∂θ (one batched vector–Jacobian product)."""
+    logits, means, cholesky, lower, skew = layout.unpack(vector)
+    matrices = stable_matrices(lower, skew, margin)
+    inverse = np.linalg.inv(cholesky)
+    log_weights = logits - np.sum(np.log(np.diagonal(cholesky, axis1=1, axis2=2)), axis=1)
+    step = data.dt / substeps
+    count, length, dim = data.targets.shape
+    steps = (length - 1) * substeps
+    scale = 1.0 / max(float(np.sum(data.mask[:, :, None] * data.targets**2)), 1e-300)
+    kernels = layout.num_kernels
+    whiten = inverse.transpose(2, 0, 1).reshape(dim, kernels * dim)  # x @ whiten = (L_k⁻¹ x)_k
+    offsets = np.einsum("kde,ke->kd", inverse, means)
+    dynamics = matrices.transpose(2, 0, 1).reshape(dim, kernels * dim)  # x @ dynamics = (A_k x)_k
+    states = np.empty((steps + 1, count, dim))
+    cache = []
+    x = data.starts.copy()
+    states[0] = x
+    with np.errstate(over="ignore", invalid="ignore"):
+        for s in range(steps):
+            z = (x @ whiten).reshape(count, kernels, dim) - offsets
+            lw = log_weights - 0.5 * np.sum(z * z, axis=-1)
+            h = np.exp(lw - lw.max(axis=1, keepdims=True))
+            h /= h.sum(axis=1, keepdims=True)  # (M, K)
+            y = (x @ dynamics).reshape(count, kernels, dim)
+            f = np.sum(h[:, :, None] * y, axis=1)
+            cache.append((h, z, y, f))
+            x = x + step * f
+            if not np.all(np.isfinite(x)) or np.max(np.abs(x)) > DIVERGED:  # Euler blew up: stiff model
+                return DIVERGED_OBJECTIVE, np.zeros_like(vector)
+            states[s + 1] = x
+    samples = states[::substeps]  # (T, M, D)
+    error = data.mask.T[:, :, None] * (samples - np.swapaxes(data.targets, 0, 1))
+    value = 0.5 * scale * float(np.sum(error**2))
+    cotangents = np.empty((steps, count, dim))
+    adjoint = np.zeros((count, dim))
+    transposed = matrices.reshape(kernels * dim, dim)  # u @ transposed = Σ_k A_kᵀ u_k
+    factor = inverse.reshape(kernels * dim, dim)  # u @ factor = Σ_k L_k⁻ᵀ u_k
+    for s in range(steps - 1, -1, -1):
+        if (s + 1) % substeps == 0:
+            adjoint = adjoint + scale * error[(s + 1) // substeps]
+        cotangents[s] = step * adjoint
+        h, z, y, f = cache[s]
+        # λᵀ ∂f/∂x = Σ_k h_k A_kᵀλ + Σ_k h_k λ·(y_k − f) q_k,  q_k = −L_k⁻ᵀ z_k
+        g = h * (np.sum(y * adjoint[:, None], axis=-1) - np.sum(f * adjoint, axis=-1, keepdims=True))
+        back = (h[:, :, None] * adjoint[:, None]).reshape(count, -1) @ transposed \
+            - (g[:, :, None] * z).reshape(count, -1) @ factor
+        adjoint = adjoint + step * back
+    gradient = _field_vjp(vector, layout, states[:-1].reshape(-1, dim), cotangents.reshape(-1, dim),
+                          margin, matrices)[1]
+    return value, gradient
 
 
 def fit_dynamics(h: np.ndarray, positions: np.ndarray, velocities: np.ndarray, margin: float,
@@ -440,17 +552,28 @@ class SEDSEncoder(Encoder):
         "stability_margin": Hyperparameter(0.05, "ε (1/s): A_k + A_kᵀ ≼ −2εI, guaranteed decay rate",
                                            minimum=1e-4, maximum=100.0),
         "max_restarts": Hyperparameter(20, "restarts after the success test fails", minimum=0, maximum=200),
+        "many_demos": Hyperparameter(10, "fits on at least this many demonstrations get max_restarts_many",
+                                     minimum=2, maximum=100000),
+        "max_restarts_many": Hyperparameter(2, "restarts of a fit on many demonstrations (the pooled model "
+                                            "rarely passes the test, and each attempt costs seconds)",
+                                            minimum=0, maximum=200),
         "jitter": Hyperparameter(0.3, "relative perturbation of the EM gating per restart",
                                  minimum=0.0, maximum=3.0),
         "refinement_iterations": Hyperparameter(100, "L-BFGS-B iterations on all parameters after a "
                                                 "failed test (0: dynamics step only)", minimum=0, maximum=10000),
+        "reproduction_weight": Hyperparameter(10.0, "β of the reproduction stage: after a failed test on "
+                                              "the MSE optimum, minimize J + β P (P: integrated-trajectory "
+                                              "error of the demonstrations; 0: off)", minimum=0.0, maximum=1e6),
+        "reproduction_iterations": Hyperparameter(100, "L-BFGS-B iterations of the reproduction stage",
+                                                  minimum=0, maximum=10000),
         "em_regularization": Hyperparameter(1e-3, "ε of EM over (x, ẋ), in normalized units",
                                             minimum=0.0, maximum=1.0),
         "velocity_window": Hyperparameter(9, "Savitzky–Golay window (samples, odd)", minimum=3, maximum=101),
         "velocity_order": Hyperparameter(3, "Savitzky–Golay polynomial order", minimum=1, maximum=6),
         "integrator": Hyperparameter("LSODA", "scipy solve_ivp method", choices=INTEGRATORS),
     }
-    _integers = ("seed", "max_restarts", "refinement_iterations", "velocity_window", "velocity_order")
+    _integers = ("seed", "max_restarts", "many_demos", "max_restarts_many", "refinement_iterations",
+                 "reproduction_iterations", "velocity_window", "velocity_order")
 
     def __init__(self, num_kernels: int, **hyperparameters: Any) -> None:
         super().__init__(num_kernels, **hyperparameters)
@@ -468,6 +591,14 @@ class SEDSEncoder(Encoder):
     @property
     def min_samples(self) -> int:
         return max(self.num_kernels + 1, self.hyperparameters["velocity_order"] + 2)
+
+    def restarts_for(self, num_demos: int) -> int:
+        """The restart bound: ``max_restarts``, or at most ``max_restarts_many`` for a fit on
+        ``many_demos`` or more demonstrations."""
+        h = self.hyperparameters
+        if num_demos >= h["many_demos"]:
+            return min(h["max_restarts"], h["max_restarts_many"])
+        return h["max_restarts"]
 
     @property
     def margin(self) -> float:
@@ -506,6 +637,7 @@ class SEDSEncoder(Encoder):
         gating = (np.log(np.maximum(mixture.priors, 1e-300)), mixture.means[:, :dim],
                   np.linalg.cholesky(mixture.covariances[:, :dim, :dim]))
         first = demos[0]
+        self._targets = ReproductionTargets.of([o / length for o in offsets], first.sample_period)
         return self._optimize(DemoSummary.of(demos), x, v, length, gating, first.positions - first.goal, first.t)
 
     def _optimize(self, summary: DemoSummary, x: np.ndarray, v: np.ndarray, length: float,
@@ -516,7 +648,8 @@ class SEDSEncoder(Encoder):
         rng = np.random.default_rng(h["seed"])
         best: tuple[float, SEDSDynamics, FitReport] | None = None
         iterations = 0
-        for attempt in range(h["max_restarts"] + 1):
+        restarts = self.restarts_for(len(self._targets.starts))
+        for attempt in range(restarts + 1):
             logits, means, cholesky = gating
             if attempt:
                 amount = h["jitter"] * (1.0 + attempt / 5.0)
@@ -528,37 +661,76 @@ class SEDSEncoder(Encoder):
             iterations += steps
             vector = layout.pack(logits, means, cholesky, *stable_factors(matrices, self.margin))
             candidates = [vector]
+            closest, closest_score = vector, None
             if h["refinement_iterations"]:
                 candidates.append(None)  # refined lazily, only if the first candidate fails
+            if h["reproduction_weight"] and h["reproduction_iterations"]:
+                candidates.append("reproduction")
             for candidate in candidates:
-                if candidate is None:
+                if isinstance(candidate, str):
+                    candidate, steps = self._reproduction_stage(layout, closest, x, v, length, first, first_t)
+                    iterations += steps
+                elif candidate is None:
                     result = optimize.minimize(
                         mse_objective, vector, args=(layout, x, v, self.margin), jac=True, method="L-BFGS-B",
                         bounds=layout.bounds(),
                         options={"maxiter": h["refinement_iterations"], "ftol": 1e-10, "gtol": 1e-8},
                     )
                     iterations += int(result.nit)
-                    candidate = result.x
+                    candidate = vector = result.x
                 dynamics = self._physical(layout, candidate, length)
-                try:
-                    reproduction = dynamics.integrate(first[0], first_t - first_t[0], h["integrator"])
-                    errors = np.linalg.norm(reproduction - first, axis=1)
-                    max_error, end_error = float(errors.max()), float(errors[-1])
-                except EncoderError:
-                    max_error = end_error = FAILED_INTEGRATION_ERROR_M
+                max_error, end_error = self._test(dynamics, first, first_t)
                 success = max_error < REPRODUCTION_TOLERANCE_M and end_error < GOAL_TOLERANCE_M
                 report = FitReport(success, attempt + 1, iterations,
                                    float(mse_objective(candidate, layout, x, v, self.margin)[0]), max_error, end_error)
                 score = max(max_error / REPRODUCTION_TOLERANCE_M, end_error / GOAL_TOLERANCE_M)
+                if closest_score is None or score < closest_score:
+                    closest, closest_score = candidate, score  # this attempt's start of the reproduction stage
                 if best is None or score < best[0]:
                     best = (score, dynamics, report)
                 if success:
                     return SEDSModel(self, summary, dynamics, report)
         assert best is not None
         _, dynamics, report = best
-        report = FitReport(False, h["max_restarts"] + 1, iterations, report.objective,
+        report = FitReport(False, restarts + 1, iterations, report.objective,
                            report.max_error_m, report.end_error_m)
         return SEDSModel(self, summary, dynamics, report)
+
+    def _test(self, dynamics: SEDSDynamics, first: np.ndarray, first_t: np.ndarray) -> tuple[float, float]:
+        """The paper's test on the first demonstration: (max error, end error) in metres."""
+        try:
+            reproduction = dynamics.integrate(first[0], first_t - first_t[0], self.hyperparameters["integrator"])
+        except EncoderError:
+            return FAILED_INTEGRATION_ERROR_M, FAILED_INTEGRATION_ERROR_M
+        errors = np.linalg.norm(reproduction - first, axis=1)
+        return float(errors.max()), float(errors[-1])
+
+    def _reproduction_stage(self, layout: ParameterLayout, vector: np.ndarray, x: np.ndarray, v: np.ndarray,
+                            length: float, first: np.ndarray, first_t: np.ndarray) -> tuple[np.ndarray, int]:
+        """L-BFGS-B on J + β P from ``vector`` (the MSE optimum), stopped as soon as the
+        paper's test passes (checked every ``REPRODUCTION_CHECK`` iterations)."""
+        h = self.hyperparameters
+        weight, targets = h["reproduction_weight"], self._targets
+
+        def combined(p: np.ndarray) -> tuple[float, np.ndarray]:
+            j, dj = mse_objective(p, layout, x, v, self.margin)
+            q, dq = reproduction_objective(p, layout, targets, self.margin, REPRODUCTION_SUBSTEPS)
+            return j + weight * q, dj + weight * dq
+
+        count = [0]
+
+        def check(intermediate_result: optimize.OptimizeResult) -> None:
+            count[0] += 1
+            if count[0] % REPRODUCTION_CHECK == 0:
+                max_error, end_error = self._test(self._physical(layout, intermediate_result.x, length),
+                                                  first, first_t)
+                if max_error < REPRODUCTION_TOLERANCE_M and end_error < GOAL_TOLERANCE_M:
+                    raise StopIteration
+
+        result = optimize.minimize(combined, vector, jac=True, method="L-BFGS-B", bounds=layout.bounds(),
+                                   callback=check,
+                                   options={"maxiter": h["reproduction_iterations"], "ftol": 1e-10, "gtol": 1e-8})
+        return result.x, int(result.nit)
 
     def _physical(self, layout: ParameterLayout, vector: np.ndarray, length: float) -> SEDSDynamics:
         logits, means, cholesky, lower, skew = layout.unpack(vector)
