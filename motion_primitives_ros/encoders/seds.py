@@ -122,7 +122,7 @@ DYNAMICS_FTOL = 1e-8
 DIVERGED = 1e3
 DIVERGED_OBJECTIVE = 1e10
 #: Euler steps per sample period in the reproduction objective.
-REPRODUCTION_SUBSTEPS = 2  # 5 ms at 100 Hz: half the cost of 4, the same success (98–100 % at K = 3, 4)
+REPRODUCTION_SUBSTEPS = 2  # 5 ms at 100 Hz. 4 cost twice as much; K = 3 success: 100 % (4) vs 97.5–98 % (2)
 #: The reproduction stage checks the paper's test every this many L-BFGS-B iterations.
 REPRODUCTION_CHECK = 10
 INTEGRATORS = ("LSODA", "Radau", "BDF", "RK45", "DOP853")
