@@ -60,8 +60,7 @@ Fitting (deterministic given ``seed``):
    atypical (the median over the training demonstrations is 4.8–9.0 cm, none within
    2 cm); the optimizer is not stopping early either (3× the iterations: 3.6 → 3.4 cm).
    With the reproduction stage 1 of 3 probed sets passes (at attempt 3), the others end at
-   2.7–2.8 cm, so more than 3 attempts of 3–8 s each mostly cost time; 21
-   attempts of several seconds each only cost time. A model that never
+   2.7–2.8 cm, so more than 3 attempts of 3–8 s each mostly cost time. A model that never
    passes is returned with ``fit_report.success`` false (the closest attempt by the
    test's error).
 
