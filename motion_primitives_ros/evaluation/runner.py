@@ -95,7 +95,11 @@ class Task:
 
     @property
     def id(self) -> str:
-        text = json.dumps([asdict(self.spec), self.kernels, self.participant, self.scenario], sort_keys=True)
+        """Names what the task computes — not which other K or scenarios the run asked for,
+        so a run with fewer kernels or parts reuses the tasks of a larger one."""
+        fit = {"encoder": self.spec.encoder, "variants": self.spec.variants,
+               "hyperparameters": self.spec.hyperparameters, "label": self.spec.label}
+        text = json.dumps([fit, self.kernels, self.participant, self.scenario], sort_keys=True)
         digest = hashlib.sha1(text.encode()).hexdigest()[:12]
         return f"{self.scenario}-{self.spec.name.replace('/', '_')}-K{self.kernels}-{self.participant}-{digest}"
 
