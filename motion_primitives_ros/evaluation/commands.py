@@ -61,7 +61,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--participants", type=_csv, default=None, help="comma-separated participant ids")
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
     parser.add_argument("--quick", action="store_true",
-                        help="one participant, K in {3, 7, 11}, SEDS reconstruction only: a few minutes")
+                        help="one participant, K in {3, 7, 11} (SEDS: reconstruction at K = 7 only): a few minutes")
     parser.add_argument("--variants", action="store_true",
                         help="also the appendix's DMP/OCP generalization variants (end-point, distance)")
     parser.add_argument("--seds-many", action="store_true",
@@ -86,8 +86,11 @@ def run(args: argparse.Namespace) -> int:
         demos = [d for d in demos if d.participant in participants]
     kernels = args.kernels or (QUICK_KERNELS if args.quick else tuple(range(3, 12)))
     specs = default_specs(kernels, variants=args.variants, seds_many=args.seds_many)
-    if args.quick:  # SEDS's few-demo fits take seconds each: a quick run only reconstructs with it
-        specs = [dataclasses.replace(s, scenarios=("reconstruction",)) if s.encoder == "seds" else s for s in specs]
+    if args.quick:
+        # SEDS fits that fail the paper's test restart (seconds each, most at K = 3, and
+        # always on few-demo sets): a quick run only reconstructs with it, at its largest K.
+        specs = [dataclasses.replace(s, scenarios=("reconstruction",), kernels=s.kernels[-1:])
+                 if s.encoder == "seds" else s for s in specs]
     if args.models:
         unknown = [m for m in args.models if m not in ENCODERS]
         if unknown:
