@@ -267,24 +267,31 @@ class Model(ABC):
         duration: float | None = None,
     ) -> Trajectory:
         """A trajectory from ``start`` to ``goal`` with the timing rules of the module doc."""
+        start, goal, reconstruct = self.resolve_endpoints(start, goal)
+        t = self.sample_times(num_samples=num_samples, duration=duration, reconstruct=reconstruct)
+        result = self._generate(start, goal, t)
+        trajectory = result if isinstance(result, Trajectory) else Trajectory(t, result)
+        if self.hyperparameters["exact_boundaries"] and not self.boundary_exact:
+            trajectory = Trajectory(trajectory.t, self.exact_ends(trajectory.t, trajectory.positions, start, goal),
+                                    trajectory.covariances)
+        return trajectory
+
+    def resolve_endpoints(
+        self, start: Sequence[float] | np.ndarray | None, goal: Sequence[float] | np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Validated start and goal (the first demonstration's where not given), and whether
+        this is a reconstruction (neither given)."""
         reconstruct = start is None and goal is None
         start = self.demos.starts[0] if start is None else self._point("start", start)
         goal = self.demos.goals[0] if goal is None else self._point("goal", goal)
-        t = self.sample_times(num_samples=num_samples, duration=duration, reconstruct=reconstruct)
-        result = self._generate(start, goal, t)
-        if isinstance(result, Trajectory):
-            trajectory = result
-        else:
-            trajectory = Trajectory(t, result)
-        if self.hyperparameters["exact_boundaries"] and not self.boundary_exact:
-            from .tracking import track_samples  # local: tracking imports nothing from here
+        return start, goal, reconstruct
 
-            trajectory = Trajectory(
-                trajectory.t,
-                track_samples(trajectory.t, trajectory.positions, start, goal),
-                trajectory.covariances,
-            )
-        return trajectory
+    @staticmethod
+    def exact_ends(t: np.ndarray, positions: np.ndarray, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """The boundary-exact tracking of DESIGN §4.6 applied to sampled positions."""
+        from .tracking import track_samples  # local: tracking imports nothing from here
+
+        return track_samples(t, positions, start, goal)
 
     def sample_times(
         self, *, num_samples: int | None = None, duration: float | None = None, reconstruct: bool = False

@@ -808,9 +808,7 @@ class SEDSModel(Model):
     ) -> RelaxedRun:
         """The ``seds*`` run and its verdict against the human reference duration, which
         follows the timing rules (reconstruction: the first demonstration's duration)."""
-        reconstruct = start is None and goal is None
-        start = self.demos.starts[0] if start is None else self._point("start", start)
-        goal = self.demos.goals[0] if goal is None else self._point("goal", goal)
+        start, goal, reconstruct = self.resolve_endpoints(start, goal)
         reference = self.sample_times(num_samples=num_samples, duration=duration, reconstruct=reconstruct)
         offset = start - goal
         cap = relaxed_time_cap(float(np.linalg.norm(offset)), self.encoder.margin)
@@ -820,9 +818,7 @@ class SEDSModel(Model):
         positions = positions + goal
         positions[0] = start  # the integration starts there; keep it free of rounding
         if self.hyperparameters["exact_boundaries"]:
-            from .tracking import track_samples
-
-            positions = track_samples(t, positions, start, goal)
+            positions = self.exact_ends(t, positions, start, goal)
         return RelaxedRun(Trajectory(t, positions), bool(reached), float(reference[-1] - reference[0]))
 
     def _generate(self, start: np.ndarray, goal: np.ndarray, t: np.ndarray) -> np.ndarray:

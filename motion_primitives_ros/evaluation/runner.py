@@ -28,7 +28,6 @@ import numpy as np
 
 from ..bags.model import LabeledDemonstration
 from ..encoders import ENCODERS, make_encoder
-from ..encoders.tracking import track_samples
 from ..metrics import endpoint_error, human_variance, rmse
 from . import protocol
 
@@ -142,7 +141,7 @@ def _outputs(model: Any, spec: ModelSpec, test: LabeledDemonstration) -> dict[st
         if variant == "plain":
             output = generated
         elif variant == "exact":
-            output = generated.positions if model.boundary_exact else track_samples(
+            output = generated.positions if model.boundary_exact else model.exact_ends(
                 generated.t, generated.positions, target.start, target.goal)
         else:  # relaxed: SEDS*, the model's own verdict (within 5 mm, 72.5–138 % of the time)
             run = model.relaxed_run(target.start, target.goal, num_samples=target.num_samples)
