@@ -137,7 +137,10 @@ def test_sample_bag_is_small_and_is_the_generated_subset():
     demos = read_demonstrations(path)
     expected = synth.generate(**synth.SAMPLE_BAG)
     assert [d.id for d in demos] == [d.id for d in expected]
-    assert all(a.trajectory.positions.tobytes() == b.trajectory.positions.tobytes() for a, b in zip(demos, expected))
+    # Equal to rounding: numpy 1.26 and 2.x differ in the last bit of some generated values
+    # (the bag's own write/read round trip is bit-exact, see test_bags.py).
+    assert all(np.allclose(a.trajectory.positions, b.trajectory.positions, rtol=0, atol=1e-12)
+               and np.array_equal(a.trajectory.t, b.trajectory.t) for a, b in zip(demos, expected))
     assert {d.action for d in demos} == set(synth.ACTIONS) and len({d.participant for d in demos}) == 2
 
 
