@@ -23,7 +23,7 @@ from .cli import CommandError
 from .encoders import ENCODERS
 from .model_store import ModelStoreError, StoredModel, check_model_id, write_atomically
 from .service import (
-    GeneralizeRequest, LearnRequest, ModelInfo, Pose, RequestError, ServiceSettings, generate, learn_model,
+    GeneralizeRequest, LearnRequest, ModelInfo, RequestError, ServiceSettings, generate, learn_model,
 )
 
 

@@ -32,7 +32,6 @@ from typing import Any, Callable, Mapping, Sequence, TypeVar
 import numpy as np
 
 from .bags import BagError, LabeledDemonstration, Segmentation, list_topics, read_demonstrations
-from .bags.model import CARTESIAN_AXES
 from .encoders import ENCODERS, EncoderError, make_encoder
 from .metrics import rmse
 from .model_store import (

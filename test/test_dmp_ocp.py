@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_bvp
 
-from motion_primitives_ros import Trajectory, make_encoder
+from motion_primitives_ros import make_encoder
 from motion_primitives_ros.encoders.averaging import averaging_weights
 from motion_primitives_ros.encoders.dmp import kernel_centres
 from motion_primitives_ros.encoders.tracking import TrackingWeights, fit_chebyshev, track_chebyshev

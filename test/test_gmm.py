@@ -62,7 +62,6 @@ def test_em_equals_textbook_em_after_fixed_iterations():
 
 
 def test_regularization_is_the_floor_of_every_variance():
-    rng = np.random.default_rng(2)
     samples = np.column_stack([np.linspace(0, 1, 50), np.zeros(50)])  # no spread in dim 1
     fitted = fit_gmm(samples, time_based_labels(samples[:, 0], 4), regularization=[1e-4, 2.5e-3])
     np.testing.assert_allclose(fitted.covariances[:, 1, 1], 2.5e-3, rtol=1e-9)

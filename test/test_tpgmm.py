@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from motion_primitives_ros import Trajectory, make_encoder, model_from_dict
+from motion_primitives_ros import make_encoder, model_from_dict
 from motion_primitives_ros.encoders.tpgmm import task_frames
 from motion_primitives_ros.filtering import low_pass
 from motion_primitives_ros.metrics import endpoint_error, human_variance, rmse

@@ -27,7 +27,7 @@ import numpy as np
 from ..trajectory import Trajectory, TrajectoryError
 from .cdr import StampedPointLayout, stamped_point_layout
 from .model import (
-    DEMONSTRATION, JOINT_STATE, PATH, POINT_STAMPED, POSE_STAMPED, STREAM_TYPES, SUPPORTED_TYPES, BagError,
+    DEMONSTRATION, JOINT_STATE, POSE_STAMPED, STREAM_TYPES, SUPPORTED_TYPES, BagError,
     LabeledDemonstration, typestore,
 )
 from .segmentation import Segmentation, split_at_markers, split_at_pauses

@@ -39,7 +39,7 @@ Learning (``learning``):
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import Any, ClassVar, Mapping, Sequence
+from typing import ClassVar, Mapping, Sequence
 
 import numpy as np
 from scipy import signal

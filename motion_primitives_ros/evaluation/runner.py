@@ -20,11 +20,9 @@ import json
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
-
-import numpy as np
 
 from ..bags.model import LabeledDemonstration
 from ..encoders import ENCODERS, make_encoder
