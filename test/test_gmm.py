@@ -4,7 +4,13 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
+from motion_primitives_ros import make_encoder
+from motion_primitives_ros.encoders.batch import DemoBatch
+from motion_primitives_ros.encoders.tbgmr import time_position_samples
+from motion_primitives_ros.synthetic import human_like_set
+
 from motion_primitives_ros.encoders.gmm import (
+    DEFAULT_TOLERANCE,
     GaussianMixture,
     GMMError,
     fit_gmm,
@@ -142,3 +148,50 @@ def test_errors_name_the_field():
         fit_gmm(np.zeros((4, 2)), np.array([0, 0, 1, 1]), regularization=-1.0)
     with pytest.raises(GMMError, match=r"priors: must be non-negative and sum to 1"):
         GaussianMixture([0.5, 0.6], np.zeros((2, 1)), np.ones((2, 1, 1)))
+
+
+def tbgmr_problems(count, k=11):
+    """(samples, labels, start) of tbGMR fits to synthetic movements of 83 samples; start
+    is our hard-label M-step with ε = 0, the common starting point for gmr."""
+    problems = []
+    for demo in human_like_set(count, seed=7):
+        batch = DemoBatch.of([demo.resample(83)])
+        samples = time_position_samples(batch)[0]
+        labels = time_based_labels(batch.phase[0], k)
+        problems.append((samples, labels, fit_gmm(samples, labels, regularization=0.0, max_iterations=1)))
+    return problems
+
+
+def gmr_fit(gmr_package, samples, start, **options):
+    model = gmr_package.GMM(start.num_components, priors=np.array(start.priors), means=np.array(start.means),
+                            covariances=np.array(start.covariances))
+    model.from_samples(samples, **options)
+    return GaussianMixture(model.priors / model.priors.sum(), model.means, model.covariances)
+
+
+def test_em_equals_the_gmr_package_after_the_same_iterations():
+    gmr_package = pytest.importorskip("gmr")
+    for samples, labels, start in tbgmr_problems(3):
+        for n in (3, 10):
+            ours = fit_gmm(samples, labels, regularization=0.0, max_iterations=n + 1, tolerance=0.0)
+            theirs = gmr_fit(gmr_package, samples, start, n_iter=n, R_diff=0.0)  # R_diff 0: all n iterations
+            assert ours.log_likelihood(samples) == pytest.approx(theirs.log_likelihood(samples), rel=1e-10, abs=0)
+            np.testing.assert_allclose(ours.priors, theirs.priors, atol=1e-9)
+            np.testing.assert_allclose(ours.means, theirs.means, atol=1e-9)
+
+
+def test_em_to_convergence_reaches_the_log_likelihood_of_the_gmr_package():
+    """Each with its default stopping rule from the same start; tbGMR uses ours."""
+    gmr_package = pytest.importorskip("gmr")
+    assert make_encoder("tbgmr", 11).hyperparameters["tolerance"] == DEFAULT_TOLERANCE
+    for samples, labels, start in tbgmr_problems(8):
+        ours = fit_gmm(samples, labels, regularization=0.0).log_likelihood(samples)
+        theirs = gmr_fit(gmr_package, samples, start).log_likelihood(samples)
+        assert ours >= theirs - 1e-9 * abs(theirs)
+
+
+def test_singular_covariance_without_regularization_names_fit_and_component():
+    samples = np.column_stack([np.linspace(0, 1, 40), np.zeros(40)])  # no spread in dim 1
+    with pytest.raises(GMMError, match=r"regularization: covariance \d of fit 1 is singular"):
+        fit_gmm_batch(np.stack([samples + [0, 1e-3] * np.sin(np.arange(40))[:, None], samples]),
+                      np.stack([time_based_labels(samples[:, 0], 2)] * 2), regularization=0.0)

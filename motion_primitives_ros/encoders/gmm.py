@@ -14,7 +14,15 @@ by expectation-maximization (Dempster et al. 1977; Calinon 2016, §2):
   (a scalar or one value per dimension, in the squared units of each dimension) is added
   to every covariance diagonal after each M-step, as in the paper's implementation;
 - stop when the weighted log-likelihood ``ℓ = Σ_n w_n log p(ξ_n)`` changes by at most
-  ``tolerance · |ℓ|`` between two E-steps, or after ``max_iterations`` M-steps.
+  ``tolerance · |ℓ|`` between two E-steps (default :data:`DEFAULT_TOLERANCE`), or after
+  ``max_iterations`` M-steps.
+
+With ε = 0 this is the EM of the ``gmr`` package (``GMM.from_samples``), which differs
+in its stopping rule (the Frobenius norm of the change of the responsibility matrix below
+``R_diff``) and in guards for degenerate components (10 machine-ε added to the masses,
+det L floored at machine-ε, +10⁻³ I for a covariance that is not positive definite);
+``bench/bench_gmm.py --compare`` and ``test/test_gmm.py`` check that both reach the same
+log-likelihood after the same number of iterations.
 
 EM starts with an M-step from hard initial labels: :func:`time_based_labels` (K equal
 time slices, Calinon's ``init_GMM_timeBased``, here with the last sample in the last
@@ -23,6 +31,18 @@ slice) or :func:`kmeans_labels` for data without a time axis (SEDS over (x, ẋ)
 Every fit runs on a padded batch (B fits × N samples); a single fit is the batch B = 1.
 All arrays are handled at once: there is no Python loop over samples, components or
 fits, only over EM iterations, and fits that have converged drop out of the batch.
+
+Implementation: EM runs on the augmented vectors ``z = (1, ξ)``, ξ centred per fit (which
+keeps the cancellation in ``(Σ_k + μ_k μ_kᵀ) − μ_k μ_kᵀ`` small). A component is held as
+its mass ``N_k`` and its augmented second moment ``A_k = Σ_n r_nk z_n z_nᵀ / N_k +
+diag(0, ε) = [[1, μ_kᵀ], [μ_k, Σ_k + μ_k μ_kᵀ]]`` (Σ_k including ε), so that with the
+features ``φ(ξ) = vec(z zᵀ)``
+
+- the M-step is one matrix product: ``N_k A_k = Σ_n r_nk φ(ξ_n)`` (before ε);
+- the E-step needs one Cholesky factor and one matrix product: the factor of A_k is
+  ``[[1, 0], [μ_k, L_k]]``, so ``det A_k = det Σ_k``, and ``zᵀ A_k⁻¹ z = 1 + (ξ − μ_k)ᵀ
+  Σ_k⁻¹ (ξ − μ_k)``, so ``log π_k + log N(ξ | μ_k, Σ_k) = log π_k − ½ (D log 2π +
+  2 Σ log diag L_k − 1 + φ(ξ)·vec(A_k⁻¹))``.
 
 ``block_sizes`` restricts covariances to a block-diagonal form, i.e. a product of
 independent Gaussians over consecutive groups of dimensions. That is exactly the joint EM
@@ -48,6 +68,18 @@ from .base import EncoderError, decode_array, encode_array
 
 LOG_2PI = float(np.log(2.0 * np.pi))
 _TINY = float(np.finfo(np.float64).tiny)
+
+#: Floor of the E-step's exponents ``log π_k N(ξ_n | μ_k, Σ_k) − max_l (…)_l``: e^−700 ≈
+#: 10⁻³⁰⁴ is far below rounding next to the largest term (1) and still a normal number —
+#: exp and the products of the M-step run several times slower on subnormal numbers.
+_EXP_FLOOR = -700.0
+
+#: Default EM stopping tolerance: the relative change of ℓ between two E-steps. EM can
+#: crawl along a plateau at relative changes of 1e-7 to 1e-9 per iteration before it
+#: climbs again, so a looser rule stops early there: with ε = 0 on tbGMR's data (K = 11,
+#: 83 samples, ℓ ≈ 1800), 1e-6 ended up to 5.5 (0.3 %) below the ℓ gmr reaches from the
+#: same start, 1e-10 at most 2e-7 below (``bench/bench_gmm.py --compare``).
+DEFAULT_TOLERANCE = 1e-10
 
 
 class GMMError(EncoderError):
@@ -83,6 +115,17 @@ class GaussianMixture:
         for name, array in (("priors", priors), ("means", means), ("covariances", covariances)):
             array.setflags(write=False)
             object.__setattr__(self, name, array)
+
+    @classmethod
+    def _of_fit(cls, priors: np.ndarray, means: np.ndarray, covariances: np.ndarray) -> "GaussianMixture":
+        """Read-only copies of EM results without the checks of the constructor: they are
+        finite, consistent and normalized by construction (a fit stops at a singular one)."""
+        mixture = object.__new__(cls)
+        for name, array in (("priors", priors), ("means", means), ("covariances", covariances)):
+            array = np.array(array, dtype=np.float64)
+            array.setflags(write=False)
+            object.__setattr__(mixture, name, array)
+        return mixture
 
     @property
     def num_components(self) -> int:
@@ -144,7 +187,7 @@ class BatchFit:
         return int(self.priors.shape[0])
 
     def mixture(self, index: int) -> GaussianMixture:
-        return GaussianMixture(self.priors[index], self.means[index], self.covariances[index])
+        return GaussianMixture._of_fit(self.priors[index], self.means[index], self.covariances[index])
 
     def mixtures(self) -> list[GaussianMixture]:
         return [self.mixture(index) for index in range(len(self))]
@@ -215,12 +258,13 @@ def fit_gmm(
     *,
     regularization: float | Sequence[float] | np.ndarray,
     max_iterations: int = 100,
-    tolerance: float = 1e-6,
+    tolerance: float = DEFAULT_TOLERANCE,
     weights: np.ndarray | None = None,
     num_components: int | None = None,
     block_sizes: Sequence[int] | None = None,
 ) -> GaussianMixture:
-    """EM for one mixture over samples (N, D) from hard labels (N,) in [0, K).
+    """EM for one mixture over samples (N, D) from hard labels (N,) in [0, K): the batch
+    B = 1 of :func:`fit_gmm_batch`.
 
     K is ``num_components`` or ``max(initial_labels) + 1``. See the module docstring.
     """
@@ -228,12 +272,14 @@ def fit_gmm(
     labels = np.asarray(initial_labels)
     if labels.shape != samples.shape[:1]:
         raise GMMError(f"initial_labels: expected shape ({samples.shape[0]},), got {labels.shape}")
-    batch_weights = None if weights is None else np.asarray(weights, dtype=np.float64)[None]
-    if batch_weights is not None and batch_weights.shape != labels[None].shape:
-        raise GMMError(f"weights: expected shape ({samples.shape[0]},), got {batch_weights.shape[1:]}")
+    if weights is not None:
+        weights = np.asarray(weights, dtype=np.float64)
+        if weights.shape != labels.shape:
+            raise GMMError(f"weights: expected shape ({samples.shape[0]},), got {weights.shape}")
+        weights = weights[None]
     return fit_gmm_batch(
         samples[None], labels[None], regularization=regularization, max_iterations=max_iterations,
-        tolerance=tolerance, weights=batch_weights, num_components=num_components, block_sizes=block_sizes,
+        tolerance=tolerance, weights=weights, num_components=num_components, block_sizes=block_sizes,
     ).mixture(0)
 
 
@@ -245,7 +291,7 @@ def fit_gmm_batch(
     mask: np.ndarray | None = None,
     weights: np.ndarray | None = None,
     max_iterations: int = 100,
-    tolerance: float = 1e-6,
+    tolerance: float = DEFAULT_TOLERANCE,
     num_components: int | None = None,
     block_sizes: Sequence[int] | None = None,
 ) -> BatchFit:
@@ -260,11 +306,11 @@ def fit_gmm_batch(
     samples = np.asarray(samples, dtype=np.float64)
     if samples.ndim != 3 or samples.shape[1] < 1 or samples.shape[2] < 1:
         raise GMMError(f"samples: expected shape (B, N, D), got {samples.shape}")
-    if not np.all(np.isfinite(samples)):
+    if not np.isfinite(samples).all():
         raise GMMError("samples: NaN or inf")
     batch, count, dim = samples.shape
     labels = np.asarray(initial_labels)
-    if labels.shape != (batch, count) or not np.issubdtype(labels.dtype, np.integer):
+    if labels.shape != (batch, count) or labels.dtype.kind not in "iu":
         raise GMMError(f"initial_labels: expected integers of shape {(batch, count)}, got {labels.dtype} {labels.shape}")
     sample_weights = np.ones((batch, count))
     if mask is not None:
@@ -274,18 +320,18 @@ def fit_gmm_batch(
         sample_weights = sample_weights * mask
     if weights is not None:
         weights = np.asarray(weights, dtype=np.float64)
-        if weights.shape != (batch, count) or not np.all(np.isfinite(weights)) or np.any(weights < 0):
+        if weights.shape != (batch, count) or not (np.isfinite(weights).all() and (weights >= 0).all()):
             raise GMMError(f"weights: expected finite non-negative values of shape {(batch, count)}")
         sample_weights = sample_weights * weights
     used = sample_weights > 0
     if num_components is None:
-        num_components = int(labels[used].max()) + 1 if np.any(used) else 1
+        num_components = int(labels[used].max()) + 1 if used.any() else 1
     _check_count(num_components)
-    if np.any(used & ((labels < 0) | (labels >= num_components))):
+    if (used & ((labels < 0) | (labels >= num_components))).any():
         raise GMMError(f"initial_labels: must lie in [0, {num_components})")
-    one_hot = (labels[:, :, None] == np.arange(num_components)) & used[:, :, None]
-    occupancy = one_hot.sum(axis=1)
-    if np.any(occupancy == 0):
+    one_hot = (labels[:, None, :] == np.arange(num_components)[:, None]) & used[:, None, :]  # (B, K, N)
+    occupancy = one_hot.sum(axis=2)
+    if (occupancy == 0).any():
         fit, component = (int(i) for i in np.argwhere(occupancy == 0)[0])
         raise GMMError(
             f"initial_labels: component {component} has no samples in fit {fit}; "
@@ -298,41 +344,39 @@ def fit_gmm_batch(
     if not (np.isfinite(tolerance) and tolerance >= 0):
         raise GMMError(f"tolerance: expected a non-negative number, got {tolerance!r}")
 
-    # EM runs on sufficient statistics: features φ(ξ) = [1, ξ, vec(ξξᵀ)] of the samples,
-    # centred per fit (so the moment form loses no precision), make each M-step one
-    # matmul Rᵀφ and each E-step one matmul φ·c with c_k = [μᵀPμ, −2Pμ, vec(P)], P = Σ⁻¹.
-    centre = np.sum(samples * sample_weights[:, :, None], axis=1) / np.maximum(
-        sample_weights.sum(axis=1), _TINY
-    )[:, None]
-    features = _features(samples - centre[:, None, :])
-    priors, means, covariances = _m_step(features, one_hot * sample_weights[:, :, None], epsilon, block_mask)
-    log_likelihood = np.full(batch, -np.inf)
-    iterations = np.ones(batch, dtype=np.int64)
-    converged = np.zeros(batch, dtype=bool)
-    active = np.arange(batch)
-    phi, w = features, sample_weights
-    while active.size:
-        log_weighted = _log_weighted_densities_quadratic(
-            phi, priors[active], means[active], _cholesky(covariances[active], fits=active)
-        )
-        peak = np.max(log_weighted, axis=-1, keepdims=True)  # log-sum-exp, one exp per entry
-        scaled = np.exp(log_weighted - peak)
-        total = np.sum(scaled, axis=-1, keepdims=True)
-        current = np.sum(w * (peak + np.log(total))[:, :, 0], axis=1)
-        previous = log_likelihood[active]
+    # EM on the columns φ(ξ_n) = vec(z_n z_nᵀ), z = (1, ξ − c), c the centre of each fit
+    # (module docstring); a fit leaves the batch with the parameters of its last E-step.
+    centre = (sample_weights[:, None, :] @ samples)[:, 0] / np.maximum(sample_weights.sum(axis=1), _TINY)[:, None]
+    features = _augmented_features(samples, centre)  # (B, F, N), F = (D + 1)²
+    shift = np.diag(np.concatenate([[0.0], epsilon]))  # diag(0, ε): ε on the Σ_k block of A_k
+    mass, augmented = _m_step(features, one_hot * sample_weights[:, None, :], shift, block_mask)
+    final_mass, final_augmented = np.empty_like(mass), np.empty_like(augmented)
+    log_likelihood = np.empty(batch)
+    iterations = np.empty(batch, dtype=np.int64)
+    converged = np.empty(batch, dtype=bool)
+    active, phi, w = np.arange(batch), features, sample_weights
+    previous = np.full(batch, -np.inf)
+    iteration = 1  # M-steps so far, the same for every fit still in the batch
+    while True:
+        current, responsibilities = _e_step(phi, w, mass, augmented, active)
         done = np.abs(current - previous) <= tolerance * np.abs(current)
-        log_likelihood[active] = current
-        converged[active] = done
-        keep = ~(done | (iterations[active] >= max_iterations))
-        if not np.any(keep):
-            break
-        responsibilities = scaled * (w[:, :, None] / total)
-        if not np.all(keep):  # converged fits leave the batch
-            active, phi, w, responsibilities = active[keep], phi[keep], w[keep], responsibilities[keep]
-        priors[active], means[active], covariances[active] = _m_step(phi, responsibilities, epsilon, block_mask)
-        iterations[active] += 1
-    means = means + centre[:, None, :]
-    return BatchFit(priors, means, covariances, log_likelihood, iterations, converged)
+        finished = done | (iteration >= max_iterations)
+        if finished.any():
+            fits = active[finished]
+            final_mass[fits], final_augmented[fits] = mass[finished], augmented[finished]
+            log_likelihood[fits], iterations[fits], converged[fits] = current[finished], iteration, done[finished]
+            if finished.all():
+                break
+            keep = ~finished
+            active, phi, w, responsibilities, current = (
+                active[keep], phi[keep], w[keep], responsibilities[keep], current[keep]
+            )
+        mass, augmented = _m_step(phi, responsibilities, shift, block_mask)
+        previous = current
+        iteration += 1
+    priors = final_mass / final_mass.sum(axis=1, keepdims=True)
+    means, covariances = _mean_and_covariance(final_augmented)
+    return BatchFit(priors, means + centre[:, None, :], covariances, log_likelihood, iterations, converged)
 
 
 # ---------------------------------------------------------------------- regression
@@ -390,7 +434,7 @@ def _check_samples(samples: np.ndarray, dim: int | None = None, name: str = "sam
         raise GMMError(f"{name}: expected shape (N, D) with N ≥ 1, got {samples.shape}")
     if dim is not None and samples.shape[1] != dim:
         raise GMMError(f"{name}: expected {dim} columns, got {samples.shape[1]}")
-    if not np.all(np.isfinite(samples)):
+    if not np.isfinite(samples).all():
         raise GMMError(f"{name}: NaN or inf")
     return samples
 
@@ -399,7 +443,7 @@ def _regularization(value: float | Sequence[float] | np.ndarray, dim: int) -> np
     epsilon = np.asarray(value, dtype=np.float64)
     if epsilon.ndim == 0:
         epsilon = np.full(dim, float(epsilon))
-    if epsilon.shape != (dim,) or not np.all(np.isfinite(epsilon)) or np.any(epsilon < 0):
+    if epsilon.shape != (dim,) or not (np.isfinite(epsilon).all() and (epsilon >= 0).all()):
         raise GMMError(
             f"regularization: expected a non-negative number or {dim} of them, got {np.asarray(value).tolist()!r}"
         )
@@ -416,62 +460,99 @@ def _block_mask(block_sizes: Sequence[int] | None, dim: int) -> np.ndarray | Non
     return block_of[:, None] == block_of[None, :]
 
 
-def _features(samples: np.ndarray) -> np.ndarray:
-    """φ(ξ) = [1, ξ, vec(ξξᵀ)] for samples (B, N, D) → (B, N, 1 + D + D²)."""
+def _augmented_features(samples: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """Columns φ(ξ_n) = vec(z_n z_nᵀ) with z = (1, ξ − c): samples (B, N, D), centres c
+    (B, D) → (B, (D + 1)², N)."""
     batch, count, dim = samples.shape
-    outer = (samples[:, :, :, None] * samples[:, :, None, :]).reshape(batch, count, dim * dim)
-    return np.concatenate([np.ones((batch, count, 1)), samples, outer], axis=2)
+    z = np.concatenate([np.ones((batch, 1, count)), (samples - centre[:, None, :]).swapaxes(1, 2)], axis=1)
+    return (z[:, :, None, :] * z[:, None, :, :]).reshape(batch, (dim + 1) ** 2, count)
 
 
 def _m_step(
-    features: np.ndarray, weighted_responsibilities: np.ndarray, epsilon: np.ndarray, block_mask: np.ndarray | None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Priors (B, K), means (B, K, D), covariances (B, K, D, D) from r_nk = w_n h_nk (B, N, K)."""
-    dim = epsilon.size
-    moments = np.swapaxes(weighted_responsibilities, 1, 2) @ features  # (B, K, 1 + D + D²)
-    mass = moments[:, :, 0]
-    priors = mass / np.maximum(mass.sum(axis=1, keepdims=True), _TINY)
-    safe_mass = np.maximum(mass, _TINY)[:, :, None]
-    means = moments[:, :, 1 : 1 + dim] / safe_mass
-    second = moments[:, :, 1 + dim :].reshape(mass.shape + (dim, dim)) / safe_mass[..., None]
-    covariances = second - means[:, :, :, None] * means[:, :, None, :]
-    covariances = 0.5 * (covariances + np.swapaxes(covariances, 2, 3))
+    features: np.ndarray, weighted_responsibilities: np.ndarray, shift: np.ndarray, block_mask: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """M-step from features φ (B, F, N) and r_nk = w_n h_nk (B, K, N): masses
+    N_k = Σ_n r_nk (B, K) and augmented moments A_k = Σ_n r_nk z_n z_nᵀ / N_k + diag(0, ε)
+    (B, K, D + 1, D + 1), ``shift`` being diag(0, ε).
+
+    ``A_k = [[1, μ_kᵀ], [μ_k, Σ_k + μ_k μ_kᵀ]]`` with ``μ_k = Σ_n r_nk ξ_n / N_k`` and
+    ``Σ_k = Σ_n r_nk (ξ_n − μ_k)(ξ_n − μ_k)ᵀ / N_k + diag(ε)``; ``block_mask`` zeroes the
+    entries of Σ_k outside the diagonal blocks. A component without mass keeps A_00 = 1
+    (μ_k = 0, Σ_k = diag(ε)) and has prior 0.
+    """
+    batch, count, _ = weighted_responsibilities.shape
+    size = shift.shape[0]
+    moments = (weighted_responsibilities @ features.swapaxes(1, 2)).reshape(batch, count, size, size)  # Σ_n r_nk z_n z_nᵀ
+    mass = moments[:, :, 0, 0]
+    augmented = moments / np.maximum(mass, _TINY)[:, :, None, None]
+    augmented[:, :, 0, 0] = 1.0
     if block_mask is not None:
-        covariances = covariances * block_mask
-    covariances[..., np.arange(dim), np.arange(dim)] += epsilon
-    return priors, means, covariances
+        mean = augmented[:, :, 1:, :1]  # (B, K, D, 1)
+        outer = mean * mean.swapaxes(2, 3)
+        augmented[:, :, 1:, 1:] = (augmented[:, :, 1:, 1:] - outer) * block_mask + outer
+    augmented += shift
+    return mass, augmented
 
 
-def _log_weighted_densities_quadratic(
-    features: np.ndarray, priors: np.ndarray, means: np.ndarray, cholesky: np.ndarray
-) -> np.ndarray:
-    """As :func:`_log_weighted_densities`, from features φ (B, N, 1 + D + D²) → (B, N, K)."""
-    dim = means.shape[-1]
-    inverse = np.linalg.inv(cholesky)  # L⁻¹, lower triangular; D is small
-    precision = np.swapaxes(inverse, 2, 3) @ inverse  # P = L⁻ᵀ L⁻¹
-    p_mu = np.einsum("bkij,bkj->bki", precision, means)
-    coefficients = np.concatenate(
-        [np.sum(means * p_mu, axis=-1)[..., None], -2.0 * p_mu, precision.reshape(precision.shape[:2] + (dim * dim,))],
-        axis=2,
-    )  # (B, K, 1 + D + D²)
-    mahalanobis = np.maximum(features @ np.swapaxes(coefficients, 1, 2), 0.0)  # (B, N, K)
-    log_det = 2.0 * np.sum(np.log(np.diagonal(cholesky, axis1=2, axis2=3)), axis=-1)  # (B, K)
-    with np.errstate(divide="ignore"):
-        log_priors = np.log(priors)
-    return (log_priors - 0.5 * (dim * LOG_2PI + log_det))[:, None, :] - 0.5 * mahalanobis
+def _e_step(
+    features: np.ndarray, weights: np.ndarray, mass: np.ndarray, augmented: np.ndarray, fits: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """E-step: the weighted log-likelihood ℓ = Σ_n w_n log p(ξ_n) (B,) and r_nk = w_n h_nk
+    (B, K, N), from features φ (B, F, N), weights (B, N), masses (B, K) and
+    augmented moments (B, K, D + 1, D + 1) (see :func:`_m_step`); ``fits`` (B,) names the
+    fits in an error message.
+
+    ``log π_k N(ξ | μ_k, Σ_k) = log π_k − ½ (D log 2π + log det A_k − 1 + φ(ξ)·vec(A_k⁻¹))``
+    with the Cholesky factor ``A_k = F_k F_kᵀ``: ``log det A_k = 2 Σ log diag F_k`` and
+    ``A_k⁻¹ = F_k⁻ᵀ F_k⁻¹``;
+    ``h_nk`` and ``log p(ξ_n)`` come from one log-sum-exp over k, whose exponents are
+    floored at :data:`_EXP_FLOOR` relative to the largest.
+    """
+    batch, count, size, _ = augmented.shape
+    try:
+        factor = np.linalg.cholesky(augmented)
+    except np.linalg.LinAlgError:
+        raise _singular(_mean_and_covariance(augmented)[1], fits) from None
+    inverse = np.linalg.inv(factor)  # F⁻¹, lower triangular; D is small
+    precision = inverse.swapaxes(2, 3) @ inverse  # A⁻¹
+    log_det = 2.0 * np.log(factor.diagonal(axis1=2, axis2=3)).sum(axis=2)  # (B, K)
+    log_priors = np.log(np.maximum(mass, _TINY) / mass.sum(axis=1, keepdims=True))  # a massless prior: ≈ −708
+    constant = log_priors - 0.5 * (log_det + ((size - 1) * LOG_2PI - 1.0))  # (B, K)
+    quadratic = precision.reshape(batch, count, size * size) @ features  # zᵀA⁻¹z (B, K, N)
+    log_weighted = constant[:, :, None] - 0.5 * quadratic
+    peak = log_weighted.max(axis=1, keepdims=True)  # log-sum-exp over k, one exp per entry
+    scaled = np.exp(np.maximum(log_weighted - peak, _EXP_FLOOR))
+    total = scaled.sum(axis=1, keepdims=True)  # (B, 1, N)
+    log_likelihood = ((peak + np.log(total)) @ weights[:, :, None])[:, 0, 0]
+    return log_likelihood, scaled * (weights[:, None, :] / total)
 
 
-def _cholesky(covariances: np.ndarray, fits: np.ndarray | None = None) -> np.ndarray:
+def _mean_and_covariance(augmented: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """μ_k (B, K, D) and Σ_k (B, K, D, D) of augmented moments A_k (see :func:`_m_step`);
+    Σ_k symmetric to the last bit whatever the summation order of the BLAS."""
+    means = augmented[:, :, 1:, 0]
+    covariances = augmented[:, :, 1:, 1:] - means[:, :, :, None] * means[:, :, None, :]
+    return means, 0.5 * (covariances + covariances.swapaxes(2, 3))
+
+
+def _singular(covariances: np.ndarray, fits: np.ndarray | None = None) -> GMMError:
+    """The error for a stack (B, K, D, D) of which some covariance is not positive definite."""
+    eigenvalues = np.linalg.eigvalsh(0.5 * (covariances + np.swapaxes(covariances, -1, -2)))
+    scale = np.maximum(np.abs(eigenvalues).max(axis=-1), _TINY)
+    fit, component = np.unravel_index(np.argmin(eigenvalues.min(axis=-1) / scale), scale.shape)
+    smallest = eigenvalues[fit, component].min()
+    fit = int(fits[fit]) if fits is not None else int(fit)
+    return GMMError(
+        f"regularization: covariance {int(component)} of fit {fit} is singular (smallest eigenvalue "
+        f"{smallest:.3g}); use a larger positive regularization"
+    )
+
+
+def _cholesky(covariances: np.ndarray) -> np.ndarray:
     try:
         return np.linalg.cholesky(covariances)
     except np.linalg.LinAlgError:
-        eigenvalues = np.linalg.eigvalsh(0.5 * (covariances + np.swapaxes(covariances, -1, -2)))
-        fit, component = (int(i) for i in np.argwhere(eigenvalues.min(axis=-1) <= 0)[0])
-        fit = int(fits[fit]) if fits is not None else fit
-        raise GMMError(
-            f"regularization: covariance {component} of fit {fit} is singular (smallest eigenvalue "
-            f"{eigenvalues.min():.3g}); use a larger positive regularization"
-        ) from None
+        raise _singular(covariances) from None
 
 
 def _log_weighted_densities(

@@ -43,13 +43,13 @@ from scipy import signal
 from ..trajectory import Trajectory
 from .base import DemoSummary, Encoder, EncoderError, Hyperparameter, Model, check_demos
 from .batch import DemoBatch
-from .gmm import GaussianMixture, fit_gmm_batch, gmr, time_based_labels
+from .gmm import DEFAULT_TOLERANCE, GaussianMixture, fit_gmm_batch, gmr, time_based_labels
 
 #: Default ε per K (m² / phase², see the module docstring), from ``bench/bench_gmm.py
 #: --derive`` on human_like_set(100, seed=2024). K ≥ 5: the largest ε with median end-point
-#: error < 5 mm (≈ 3 mm at 5e-4; 1e-3 gives ≈ 5.6 mm) — the oscillation ratio stays below
-#: 0.1 for every ε there. K = 3 and 4 miss 5 mm for every ε (≥ 10 mm and ≥ 5.5 mm), so they
-#: take the ε of the smallest median end-point error, as the paper relaxed K = 3.
+#: error < 5 mm (≈ 3 mm at 5e-4; 1e-3 gives ≈ 5.6 mm) — the oscillation ratio stays at or
+#: below 0.11 for every ε there. K = 3 and 4 miss 5 mm for every ε (≈ 10 mm and ≥ 5.5 mm), so
+#: they take the ε of the smallest median end-point error, as the paper relaxed K = 3.
 DEFAULT_REGULARIZATION: Mapping[int, float] = {
     3: 2e-3, 4: 5e-6, 5: 5e-4, 6: 5e-4, 7: 5e-4, 8: 5e-4, 9: 5e-4, 10: 5e-4, 11: 5e-4,
 }
@@ -64,9 +64,16 @@ def default_regularization(num_kernels: int) -> float:
     return float(DEFAULT_REGULARIZATION[nearest])
 
 
+#: EM settings shared with TP-GMM (which sets its own tolerance). With ε > 0 added after
+#: every M-step, EM no longer maximizes the data log-likelihood, which keeps drifting
+#: (with the default ε after 100 iterations ≈ −4e-6 relative per iteration at K = 11,
+#: ≈ +1e-8 at K = 3 and 5), so nearly all such fits run all ``max_iterations``; a looser
+#: tolerance stops some of them where the change happens to pass through zero.
 EM_SPECS: Mapping[str, Hyperparameter] = {
     "max_iterations": Hyperparameter(100, "most EM iterations", minimum=1, maximum=10_000),
-    "tolerance": Hyperparameter(1e-6, "EM stops at this relative log-likelihood change", minimum=0.0, maximum=1.0),
+    "tolerance": Hyperparameter(
+        DEFAULT_TOLERANCE, "EM stops at this relative log-likelihood change", minimum=0.0, maximum=1.0
+    ),
 }
 
 
