@@ -45,11 +45,11 @@ Fitting (deterministic given ``seed``):
 5. on failure, L-BFGS-B on all parameters (the full objective above) from there, and the
    test again;
 6. on failure, the reproduction stage: L-BFGS-B on ``J + β P`` (``reproduction_weight``
-   β = 10) from the attempt's closest candidate, where P is the integrated-trajectory error
-   of every training demonstration from its own start (:func:`reproduction_objective`:
-   explicit Euler, ``REPRODUCTION_SUBSTEPS`` steps per sample, gradient by the discrete
-   adjoint), stopped as soon as the test passes (checked every ``REPRODUCTION_CHECK``
-   iterations). The MSE optimum misses where a small velocity error adds up along the
+   β = 1) from the attempt's closest candidate, where P is the integrated-trajectory error
+   of every training demonstration from its own start, as half the mean squared error in
+   units of the test's 2 cm (:func:`reproduction_objective`: explicit Euler,
+   ``REPRODUCTION_SUBSTEPS`` steps per sample, gradient by the discrete adjoint), stopped
+   as soon as the test passes (checked every ``REPRODUCTION_CHECK`` iterations). The MSE optimum misses where a small velocity error adds up along the
    path: with K = 3 it leaves the start at 0.2–0.5 m/s where the human moves at
    0.02–0.04 m/s and stays 2–3 cm ahead; P penalizes exactly that;
 7. then restarts from the EM gating jittered by ``jitter`` (growing with the attempt), at
@@ -123,7 +123,9 @@ DYNAMICS_FTOL = 1e-8
 DIVERGED = 1e3
 DIVERGED_OBJECTIVE = 1e10
 #: Euler steps per sample period in the reproduction objective.
-REPRODUCTION_SUBSTEPS = 2  # 5 ms at 100 Hz. 4 cost twice as much; K = 3 success: 100 % (4) vs 97.5–98 % (2)
+# 2.5 ms at 100 Hz. With 2 (5 ms) the Euler path of a stiff fit strays from the adaptive
+# one the test integrates, and K = 3 success on 40 movements fell to 97.5 % at 4× the time.
+REPRODUCTION_SUBSTEPS = 4
 #: The reproduction stage checks the paper's test every this many L-BFGS-B iterations.
 REPRODUCTION_CHECK = 10
 INTEGRATORS = ("LSODA", "Radau", "BDF", "RK45", "DOP853")
@@ -278,26 +280,29 @@ def mse_objective(vector: np.ndarray, layout: ParameterLayout, positions: np.nda
 @dataclass(frozen=True)
 class ReproductionTargets:
     """Demonstrations (goal frame, normalized units) for the reproduction objective:
-    ``starts`` (M, D), ``targets`` (M, T, D) padded, ``mask`` (M, T), sample period ``dt``."""
+    ``starts`` (M, D), ``targets`` (M, T, D) padded, ``mask`` (M, T), sample period ``dt``
+    and the test's 2 cm ``tolerance`` in the same units (P's unit of error)."""
 
     starts: np.ndarray
     targets: np.ndarray
     mask: np.ndarray
     dt: float
+    tolerance: float = 1.0
 
     @classmethod
-    def of(cls, demos: Sequence[np.ndarray], dt: float) -> "ReproductionTargets":
+    def of(cls, demos: Sequence[np.ndarray], dt: float, tolerance: float = 1.0) -> "ReproductionTargets":
         length = max(len(d) for d in demos)
         targets = np.zeros((len(demos), length, demos[0].shape[1]))
         mask = np.zeros((len(demos), length))
         for index, demo in enumerate(demos):
             targets[index, : len(demo)], mask[index, : len(demo)] = demo, 1.0
-        return cls(targets[:, 0].copy(), targets, mask, dt)
+        return cls(targets[:, 0].copy(), targets, mask, dt, tolerance)
 
 
 def reproduction_objective(vector: np.ndarray, layout: ParameterLayout, data: ReproductionTargets,
-                           margin: float, substeps: int = 4) -> tuple[float, np.ndarray]:
-    """P = ½ Σ_m Σ_n |x_m(t_n) − d_mn|² / Σ |d_mn|² and ∂P/∂vector, with x_m the explicit
+                           margin: float, substeps: int = REPRODUCTION_SUBSTEPS) -> tuple[float, np.ndarray]:
+    """P = ½ Σ_m Σ_n |x_m(t_n) − d_mn|² / (N τ²) and ∂P/∂vector (N samples in all, τ the
+    test's tolerance: P is half the mean squared error in units of τ), with x_m the explicit
     Euler integration (``substeps`` per sample period) of every demonstration from its start
     at once; the gradient by the discrete adjoint λ_s = ∂P/∂x_s + (I + δ ∂f/∂x_s)ᵀ λ_(s+1),
     ∂P/∂θ = δ Σ_s λ_(s+1)ᵀ ∂f(x_s)/∂θ (one batched vector–Jacobian product)."""
@@ -308,47 +313,56 @@ def reproduction_objective(vector: np.ndarray, layout: ParameterLayout, data: Re
     step = data.dt / substeps
     count, length, dim = data.targets.shape
     steps = (length - 1) * substeps
-    scale = 1.0 / max(float(np.sum(data.mask[:, :, None] * data.targets**2)), 1e-300)
+    scale = 1.0 / (float(np.sum(data.mask)) * data.tolerance**2)
     kernels = layout.num_kernels
-    whiten = inverse.transpose(2, 0, 1).reshape(dim, kernels * dim)  # x @ whiten = (L_k⁻¹ x)_k
+    # One product per step gives both (L_k⁻¹ x)_k and (A_k x)_k: x @ [whiten | dynamics].
+    whiten = inverse.transpose(2, 0, 1).reshape(dim, kernels * dim)
+    dynamics = matrices.transpose(2, 0, 1).reshape(dim, kernels * dim)
+    both = np.concatenate([whiten, dynamics], axis=1)
     offsets = np.einsum("kde,ke->kd", inverse, means)
-    dynamics = matrices.transpose(2, 0, 1).reshape(dim, kernels * dim)  # x @ dynamics = (A_k x)_k
     states = np.empty((steps + 1, count, dim))
-    cache = []
-    x = data.starts.copy()
-    states[0] = x
-    with np.errstate(over="ignore", invalid="ignore"):
+    responsibilities = np.empty((steps, count, kernels))
+    whitened = np.empty((steps, count, kernels, dim))
+    outputs = np.empty((steps, count, kernels, dim))
+    fields = np.empty((steps, count, dim))
+    x = states[0] = data.starts
+    with np.errstate(over="ignore", invalid="ignore", under="ignore"):
         for s in range(steps):
-            z = (x @ whiten).reshape(count, kernels, dim) - offsets
-            lw = log_weights - 0.5 * np.sum(z * z, axis=-1)
+            product = (x @ both).reshape(count, 2, kernels, dim)
+            z = whitened[s] = product[:, 0] - offsets
+            y = outputs[s] = product[:, 1]
+            lw = log_weights - 0.5 * (z * z).sum(axis=-1)
             h = np.exp(lw - lw.max(axis=1, keepdims=True))
             h /= h.sum(axis=1, keepdims=True)  # (M, K)
-            y = (x @ dynamics).reshape(count, kernels, dim)
-            f = np.sum(h[:, :, None] * y, axis=1)
-            cache.append((h, z, y, f))
-            x = x + step * f
-            if not np.all(np.isfinite(x)) or np.max(np.abs(x)) > DIVERGED:  # Euler blew up: stiff model
-                return DIVERGED_OBJECTIVE, np.zeros_like(vector)
-            states[s + 1] = x
+            responsibilities[s] = h
+            f = fields[s] = np.matmul(h[:, None, :], y)[:, 0]
+            x = states[s + 1] = x + step * f
+    # Checked once: with over/invalid ignored, a blow-up leaves inf/nan or huge values behind.
+    if not np.isfinite(states).all() or np.abs(states).max() > DIVERGED:  # Euler blew up: stiff model
+        return DIVERGED_OBJECTIVE, np.zeros_like(vector)
     samples = states[::substeps]  # (T, M, D)
     error = data.mask.T[:, :, None] * (samples - np.swapaxes(data.targets, 0, 1))
     value = 0.5 * scale * float(np.sum(error**2))
     cotangents = np.empty((steps, count, dim))
     adjoint = np.zeros((count, dim))
-    transposed = matrices.reshape(kernels * dim, dim)  # u @ transposed = Σ_k A_kᵀ u_k
-    factor = inverse.reshape(kernels * dim, dim)  # u @ factor = Σ_k L_k⁻ᵀ u_k
-    for s in range(steps - 1, -1, -1):
-        if (s + 1) % substeps == 0:
-            adjoint = adjoint + scale * error[(s + 1) // substeps]
-        cotangents[s] = step * adjoint
-        h, z, y, f = cache[s]
-        # λᵀ ∂f/∂x = Σ_k h_k A_kᵀλ + Σ_k h_k λ·(y_k − f) q_k,  q_k = −L_k⁻ᵀ z_k
-        g = h * (np.sum(y * adjoint[:, None], axis=-1) - np.sum(f * adjoint, axis=-1, keepdims=True))
-        back = (h[:, :, None] * adjoint[:, None]).reshape(count, -1) @ transposed \
-            - (g[:, :, None] * z).reshape(count, -1) @ factor
-        adjoint = adjoint + step * back
-    gradient = _field_vjp(vector, layout, states[:-1].reshape(-1, dim), cotangents.reshape(-1, dim),
-                          margin, matrices)[1]
+    # u @ back_matrix = Σ_k A_kᵀ u_k (first K·D rows) and Σ_k L_k⁻ᵀ w_k (last K·D rows).
+    back_matrix = np.concatenate([matrices.reshape(kernels * dim, dim), -inverse.reshape(kernels * dim, dim)])
+    stacked = np.empty((count, 2, kernels, dim))
+    with np.errstate(over="ignore", invalid="ignore"):  # the adjoint of a near-divergent run
+        for s in range(steps - 1, -1, -1):
+            if (s + 1) % substeps == 0:
+                adjoint = adjoint + scale * error[(s + 1) // substeps]
+            cotangents[s] = step * adjoint
+            h, z, y, f = responsibilities[s], whitened[s], outputs[s], fields[s]
+            # λᵀ ∂f/∂x = Σ_k h_k A_kᵀλ + Σ_k h_k λ·(y_k − f) q_k,  q_k = −L_k⁻ᵀ z_k
+            g = h * ((y @ adjoint[:, :, None])[..., 0] - (f * adjoint).sum(axis=-1, keepdims=True))
+            np.multiply(h[:, :, None], adjoint[:, None], out=stacked[:, 0])
+            np.multiply(g[:, :, None], z, out=stacked[:, 1])
+            adjoint = adjoint + step * (stacked.reshape(count, -1) @ back_matrix)
+        gradient = _field_vjp(vector, layout, states[:-1].reshape(-1, dim), cotangents.reshape(-1, dim),
+                              margin, matrices)[1]
+    if not np.isfinite(gradient).all():
+        return DIVERGED_OBJECTIVE, np.zeros_like(vector)
     return value, gradient
 
 
@@ -562,7 +576,7 @@ class SEDSEncoder(Encoder):
                                  minimum=0.0, maximum=3.0),
         "refinement_iterations": Hyperparameter(100, "L-BFGS-B iterations on all parameters after a "
                                                 "failed test (0: dynamics step only)", minimum=0, maximum=10000),
-        "reproduction_weight": Hyperparameter(10.0, "β of the reproduction stage: after a failed test on "
+        "reproduction_weight": Hyperparameter(1.0, "β of the reproduction stage: after a failed test on "
                                               "the MSE optimum, minimize J + β P (P: integrated-trajectory "
                                               "error of the demonstrations; 0: off)", minimum=0.0, maximum=1e6),
         "reproduction_iterations": Hyperparameter(100, "L-BFGS-B iterations of the reproduction stage",
@@ -638,7 +652,8 @@ class SEDSEncoder(Encoder):
         gating = (np.log(np.maximum(mixture.priors, 1e-300)), mixture.means[:, :dim],
                   np.linalg.cholesky(mixture.covariances[:, :dim, :dim]))
         first = demos[0]
-        self._targets = ReproductionTargets.of([o / length for o in offsets], first.sample_period)
+        self._targets = ReproductionTargets.of([o / length for o in offsets], first.sample_period,
+                                              REPRODUCTION_TOLERANCE_M / length)
         return self._optimize(DemoSummary.of(demos), x, v, length, gating, first.positions - first.goal, first.t)
 
     def _optimize(self, summary: DemoSummary, x: np.ndarray, v: np.ndarray, length: float,
