@@ -425,6 +425,13 @@ class SEDSDynamics:
         object.__setattr__(self, "_log_weights", np.log(self.priors)
                            - np.sum(np.log(np.diagonal(cholesky, axis1=1, axis2=2)), axis=1))
         object.__setattr__(self, "_precisions", np.linalg.inv(self.covariances))
+        # For the one-point right-hand side: [L_k⁻¹; A_k] stacked, so one product per call
+        # gives the whitened offsets and every A_k x.
+        kernels, dim = self.means.shape
+        inverse = self._inverse
+        object.__setattr__(self, "_stacked", np.concatenate([inverse.reshape(kernels * dim, dim),
+                                                             self.matrices.reshape(kernels * dim, dim)]))
+        object.__setattr__(self, "_offsets", np.einsum("kde,ke->kd", inverse, self.means))
 
     def responsibilities(self, positions: np.ndarray) -> np.ndarray:
         """h (M, K) at positions (M, D)."""
@@ -440,15 +447,25 @@ class SEDSDynamics:
         h = self.responsibilities(positions)
         return np.einsum("mk,kde,me->md", h, self.matrices, positions)
 
+    def _point(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(h (K,), z_k = L_k⁻¹(x − μ_k) (K, D), A_k x (K, D)) at one point: the integrators'
+        calls, kept to a few small products."""
+        kernels = self.means.shape[0]
+        product = (self._stacked @ x).reshape(2, kernels, -1)
+        whitened = product[0] - self._offsets
+        log_weights = self._log_weights - 0.5 * (whitened * whitened).sum(axis=1)
+        weights = np.exp(log_weights - log_weights.max())
+        return weights / weights.sum(), whitened, product[1]
+
     def _rhs(self, _t: float, x: np.ndarray) -> np.ndarray:
-        return self.velocities(x[None])[0]
+        h, _, outputs = self._point(x)
+        return h @ outputs
 
     def jacobian(self, _t: float, x: np.ndarray) -> np.ndarray:
         """∂f/∂x (D, D) at one point (module doc)."""
-        h = self.responsibilities(x[None])[0]
-        slopes = -np.einsum("kde,ke->kd", self._precisions, x[None] - self.means)  # ∇ log N_k
+        h, whitened, outputs = self._point(x)
+        slopes = -np.einsum("kd,kde->ke", whitened, self._inverse)  # ∇ log N_k = −L_k⁻ᵀ z_k
         gradients = h[:, None] * (slopes - h @ slopes)  # ∇h_k
-        outputs = self.matrices @ x  # (K, D)
         return np.einsum("k,kde->de", h, self.matrices) + outputs.T @ gradients
 
     def integrate(self, x0: np.ndarray, t: np.ndarray, method: str = "LSODA") -> np.ndarray:
