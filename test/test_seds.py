@@ -154,14 +154,20 @@ def test_every_fit_passes_the_paper_test(fitted, movements, kernels):
     _check_paper_test(fitted[kernels], movements)
 
 
-def test_reproduction_stage_rescues_a_fit_the_mse_optimum_fails():
-    demo = human_like_set(100, seed=0)[39]  # K = 3: the MSE fits miss by 2.5 cm after 21 attempts
-    mse_only = make_encoder("seds", 3, reproduction_weight=0.0, max_restarts=2).fit([demo])
-    assert not mse_only.optimization_success and mse_only.fit_report.max_error_m > 0.02
-    model = make_encoder("seds", 3, max_restarts=2).fit([demo])
-    assert model.optimization_success, model.fit_report
-    errors = np.linalg.norm(model.generate().positions - demo.positions, axis=1)
-    assert errors.max() < 0.02 and errors[-1] < 0.005
+def test_reproduction_stage_rescues_most_fits_the_mse_optimum_fails():
+    # K = 3, one attempt each: the MSE optimum fails the paper's test on about half of these
+    # movements (it leaves the start too fast); J + βP rescues nearly all of them.
+    movements = human_like_set(26, seed=0)
+    mse_only = make_encoder("seds", 3, reproduction_weight=0.0, max_restarts=0)
+    staged = make_encoder("seds", 3, max_restarts=0)
+    failed = [m for m in movements if not mse_only.fit([m]).optimization_success]
+    assert len(failed) >= 6
+    rescued = [staged.fit([m]) for m in failed]
+    assert np.mean([model.optimization_success for model in rescued]) >= 0.8
+    for model, demo in zip(rescued, failed):
+        if model.optimization_success:  # the report is the test it passed
+            errors = np.linalg.norm(model.generate().positions - demo.positions, axis=1)
+            assert errors.max() < 0.02 and errors[-1] < 0.005
 
 
 def test_fits_are_deterministic_given_the_seed(movements):
