@@ -30,7 +30,9 @@ def test_results_follow_the_contract_and_the_numbers_are_right(tiny_bag, tmp_pat
     bag, demos = tiny_bag
     assert run(bag, tmp_path, "--no-plots") == 0
     results = json.loads((tmp_path / "results.json").read_text())
-    assert set(results) == {"dataset", "reconstruction", "generalization", "human_variance", "seds_convergence"}
+    assert set(results) == {"dataset", "coverage", "reconstruction", "generalization", "human_variance",
+                            "seds_convergence"}
+    assert results["coverage"] == {"dmp": ["p01"], "ocp": ["p01"]}
     assert results["dataset"]["movements"] == len(demos)
     assert results["dataset"]["actions"] == ["push", "put_on_top"]
     rows = {(r["model"], r["K"]): r for r in results["reconstruction"]}
@@ -69,6 +71,22 @@ def test_plots_are_written(tiny_bag, tmp_path):
     assert run(bag, tmp_path, "--protocol", "reconstruction,few") == 0
     for name in ("error_reconstruction.png", "error_interpolation.png", "example_reconstruction.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_seds_can_be_limited_to_some_participants(tmp_path):
+    demos = [d for index in (0, 1) for d in synth.generate_participant(index) if d.action == "push"]
+    bag = tmp_path / "two.mcap"
+    write_dataset(bag, demos)
+    out = tmp_path / "out"
+    assert main(["evaluate", str(bag), "--out", str(out), "--models", "dmp,seds", "--kernels", "5", "--jobs", "1",
+                 "--protocol", "reconstruction", "--seds-participants", "p02", "--no-plots"]) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["coverage"] == {"dmp": ["p01", "p02"], "seds": ["p02"], "seds*": ["p02"]}
+    rows = {r["model"]: r for r in results["reconstruction"]}
+    assert rows["seds"]["n"] == sum(d.participant == "p02" for d in demos) < rows["dmp"]["n"] == len(demos)
+    assert sorted(p.name.split("-")[3] for p in (out / "tasks").glob("*seds*")) == ["p02"]
+    assert "seds: p02" in (out / "report.md").read_text()
+    assert main(["evaluate", str(bag), "--out", str(out), "--models", "seds", "--seds-participants", "p09"]) == 2
 
 
 def test_bad_arguments_are_reported(tiny_bag, tmp_path, capsys):

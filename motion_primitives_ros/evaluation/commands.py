@@ -66,6 +66,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="also the appendix's DMP/OCP generalization variants (end-point, distance)")
     parser.add_argument("--seds-many", action="store_true",
                         help="also fit SEDS on the many-demo sets (slow: 15–25 s per fit)")
+    parser.add_argument("--seds-participants", type=_csv, default=None,
+                        help="run SEDS for these participants only (its fits cost about 100x the "
+                             "others'; default: every participant of the run)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     parser.set_defaults(run=run)
 
@@ -91,6 +94,13 @@ def run(args: argparse.Namespace) -> int:
         # always on few-demo sets): a quick run only reconstructs with it, at its largest K.
         specs = [dataclasses.replace(s, scenarios=("reconstruction",), kernels=s.kernels[-1:])
                  if s.encoder == "seds" else s for s in specs]
+    if args.seds_participants:
+        unknown = [p for p in args.seds_participants if p not in participants]
+        if unknown:
+            raise ValueError(f"--seds-participants: {unknown[0]!r} is not a participant of this run; "
+                             f"valid: {participants}")
+        specs = [dataclasses.replace(s, participants=tuple(args.seds_participants)) if s.encoder == "seds" else s
+                 for s in specs]
     if args.models:
         unknown = [m for m in args.models if m not in ENCODERS]
         if unknown:
@@ -117,7 +127,7 @@ def evaluate(demos: Sequence[LabeledDemonstration], specs: Sequence[ModelSpec], 
     out.mkdir(parents=True, exist_ok=True)
     tasks = [Task(spec, k, participant, scenario)
              for spec in specs for scenario in scenarios if scenario in spec.scenarios
-             for k in spec.kernels for participant in participants]
+             for k in spec.kernels for participant in participants if spec.covers(participant)]
     records = run_tasks(tasks, demos, out / "tasks", jobs=jobs, loader=loader)
     variance = {}
     for scenario in scenarios:

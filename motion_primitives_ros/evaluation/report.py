@@ -74,7 +74,11 @@ def summarize_results(records: Sequence[dict[str, Any]], dataset: dict[str, Any]
             "endpoint_convergence_success": float(np.mean([bool(r.get("endpoint_converged")) for r in relaxed]))
             if relaxed else None,
         })
-    return {"dataset": dataset, "reconstruction": reconstruction, "generalization": generalization,
+    coverage = defaultdict(set)
+    for record in records:
+        coverage[record["model"]].add(record["participant"])
+    return {"dataset": dataset, "coverage": {model: sorted(found) for model, found in sorted(coverage.items())},
+            "reconstruction": reconstruction, "generalization": generalization,
             "human_variance": variance, "seds_convergence": seds}
 
 
@@ -99,6 +103,11 @@ def render_markdown(results: dict[str, Any]) -> str:
              f"{dataset['movements']} movements, {len(dataset['participants'])} participant(s), "
              f"{len(dataset['actions'])} action(s). Errors in mm: median d (q1–q3); "
              "failed fits are counted, not averaged.", ""]
+    everyone = set(dataset["participants"])
+    partial = {model: found for model, found in results.get("coverage", {}).items() if set(found) != everyone}
+    if partial:
+        lines += ["Models run on some participants only (their figures cover those): "
+                  + "; ".join(f"{model}: {', '.join(found)}" for model, found in partial.items()) + ".", ""]
 
     def error_cell(row):
         if row is None or row["median_rmse_m"] is None:

@@ -41,10 +41,16 @@ class ModelSpec:
     variants: tuple[str, ...] = ("plain",)
     hyperparameters: dict[str, Any] = field(default_factory=dict)
     label: str = ""
+    #: Only these participants (None: every participant of the run) — for an encoder whose
+    #: fits cost far more than the others' (SEDS); not part of the task ids.
+    participants: tuple[str, ...] | None = None
 
     @property
     def name(self) -> str:
         return self.label or self.encoder
+
+    def covers(self, participant: str) -> bool:
+        return self.participants is None or participant in self.participants
 
     def variant_label(self, variant: str) -> str:
         return {"plain": self.name, "exact": f"{self.name}+exact", "relaxed": f"{self.name}*"}[variant]
