@@ -59,8 +59,9 @@ Fitting (deterministic given ``seed``):
    demonstration by 2.7–3.6 cm at K = 3 after one attempt, and that demonstration is not
    atypical (the median over the training demonstrations is 4.8–9.0 cm, none within
    2 cm); the optimizer is not stopping early either (3× the iterations: 3.6 → 3.4 cm).
-   With the reproduction stage 1 of 3 probed sets passes (at attempt 3), the others end at
-   2.7–2.8 cm, so more than 3 attempts of 3–8 s each mostly cost time. A model that never
+   With the reproduction stage (``bench/bench_seds.py --many 3``) the 41-demonstration set
+   passes at its first attempt (1.8 s), the two sets of 98–99 end at 2.7–3.0 cm after 3
+   attempts (about 30 s each), so more attempts mostly cost time. A model that never
    passes is returned with ``fit_report.success`` false (the closest attempt by the
    test's error).
 

@@ -65,7 +65,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--variants", action="store_true",
                         help="also the appendix's DMP/OCP generalization variants (end-point, distance)")
     parser.add_argument("--seds-many", action="store_true",
-                        help="also fit SEDS on the many-demo sets (slow: 15–25 s per fit)")
+                        help="also fit SEDS on the many-demo sets (slow: about 30 s per fit of ~100 demos)")
     parser.add_argument("--seds-participants", type=_csv, default=None,
                         help="run SEDS for these participants only (its fits cost about 100x the "
                              "others'; default: every participant of the run)")

@@ -72,9 +72,9 @@ def default_specs(kernels: Sequence[int] = ALL_KERNELS, variants: bool = False,
         ModelSpec("ocp", kernels, ("reconstruction",) + GENERALIZATION),
         ModelSpec("tbgmr", kernels, ("reconstruction",), ("plain", "exact")),
         ModelSpec("tpgmm", kernels, GENERALIZATION, ("plain", "exact")),
-        # SEDS on the many-demo sets: a fit on ~75 demonstrations takes 15–25 s here and
-        # fails the paper's success test after all its restarts (0 of 6 probed cases), so
-        # it is left out by default; --seds-many puts it back.
+        # SEDS on the many-demo sets: a fit on ~100 demonstrations takes about 30 s here and
+        # fails the paper's success test after its restarts in 2 of 3 probed cases
+        # (bench/bench_seds.py --many 3), so it is left out by default; --seds-many puts it back.
         ModelSpec("seds", seds_kernels, ("reconstruction",) + SEDS_GENERALIZATION, ("plain", "relaxed")),
         ModelSpec("promp", kernels, ("reconstruction",) + GENERALIZATION, ("plain", "exact")),
     ]
