@@ -670,19 +670,21 @@ class SEDSEncoder(Encoder):
         gating = (np.log(np.maximum(mixture.priors, 1e-300)), mixture.means[:, :dim],
                   np.linalg.cholesky(mixture.covariances[:, :dim, :dim]))
         first = demos[0]
-        self._targets = ReproductionTargets.of([o / length for o in offsets], first.sample_period,
-                                              REPRODUCTION_TOLERANCE_M / length)
-        return self._optimize(DemoSummary.of(demos), x, v, length, gating, first.positions - first.goal, first.t)
+        targets = ReproductionTargets.of([o / length for o in offsets], first.sample_period,
+                                         REPRODUCTION_TOLERANCE_M / length)
+        return self._optimize(DemoSummary.of(demos), x, v, length, gating, targets,
+                              first.positions - first.goal, first.t)
 
     def _optimize(self, summary: DemoSummary, x: np.ndarray, v: np.ndarray, length: float,
-                  gating: tuple[np.ndarray, ...], first: np.ndarray, first_t: np.ndarray) -> "SEDSModel":
+                  gating: tuple[np.ndarray, ...], targets: ReproductionTargets, first: np.ndarray,
+                  first_t: np.ndarray) -> "SEDSModel":
         h = self.hyperparameters
         kernels, dim = self.num_kernels, x.shape[1]
         layout = ParameterLayout(kernels, dim)
         rng = np.random.default_rng(h["seed"])
         best: tuple[float, SEDSDynamics, FitReport] | None = None
         iterations = 0
-        restarts = self.restarts_for(len(self._targets.starts))
+        restarts = self.restarts_for(len(targets.starts))
         for attempt in range(restarts + 1):
             logits, means, cholesky = gating
             if attempt:
@@ -702,7 +704,8 @@ class SEDSEncoder(Encoder):
                 candidates.append("reproduction")
             for candidate in candidates:
                 if isinstance(candidate, str):
-                    candidate, steps = self._reproduction_stage(layout, closest, x, v, length, first, first_t)
+                    candidate, steps = self._reproduction_stage(layout, closest, x, v, length, targets,
+                                                                first, first_t)
                     iterations += steps
                 elif candidate is None:
                     result = optimize.minimize(
@@ -740,11 +743,12 @@ class SEDSEncoder(Encoder):
         return float(errors.max()), float(errors[-1])
 
     def _reproduction_stage(self, layout: ParameterLayout, vector: np.ndarray, x: np.ndarray, v: np.ndarray,
-                            length: float, first: np.ndarray, first_t: np.ndarray) -> tuple[np.ndarray, int]:
+                            length: float, targets: ReproductionTargets, first: np.ndarray,
+                            first_t: np.ndarray) -> tuple[np.ndarray, int]:
         """L-BFGS-B on J + β P from ``vector`` (the MSE optimum), stopped as soon as the
         paper's test passes (checked every ``REPRODUCTION_CHECK`` iterations)."""
         h = self.hyperparameters
-        weight, targets = h["reproduction_weight"], self._targets
+        weight = h["reproduction_weight"]
 
         def combined(p: np.ndarray) -> tuple[float, np.ndarray]:
             j, dj = mse_objective(p, layout, x, v, self.margin)
