@@ -21,6 +21,20 @@ def _pyplot():
     return plt
 
 
+#: One colour per framework, one line style per variant of it (``+exact``, ``*``, ``/…``).
+ENCODER_COLOURS = {"dmp": "tab:blue", "ocp": "tab:orange", "tbgmr": "tab:green", "tpgmm": "tab:red",
+                   "seds": "tab:purple", "promp": "tab:brown"}
+VARIANT_STYLES = {"": ("-", "o"), "+exact": ("--", "s"), "*": (":", "^"), "/distance": ("-.", "v"),
+                  "/endpoint": ((0, (1, 1)), "x")}
+
+
+def _style(model: str) -> dict[str, Any]:
+    """Colour from the encoder name, line style and marker from the variant suffix."""
+    encoder = model.split("/")[0].split("+")[0].rstrip("*")
+    line, marker = VARIANT_STYLES.get(model[len(encoder):], ("-", "d"))
+    return {"color": ENCODER_COLOURS.get(encoder), "linestyle": line, "marker": marker}
+
+
 def error_plots(results: dict[str, Any], out: Path) -> list[Path]:
     """One figure per scenario: median d (with quartile bars) vs K for every model."""
     plt = _pyplot()
@@ -33,14 +47,14 @@ def error_plots(results: dict[str, Any], out: Path) -> list[Path]:
         rows = [r for r in rows if r["median_rmse_m"] is not None]
         if not rows:
             continue
-        figure, axis = plt.subplots(figsize=(7, 4.5))
+        figure, axis = plt.subplots(figsize=(8.5, 4.5))
         for model in dict.fromkeys(r["model"] for r in rows):
             mine = sorted((r for r in rows if r["model"] == model), key=lambda r: r["K"])
             k = [r["K"] for r in mine]
             median = np.array([r["median_rmse_m"] for r in mine]) * 1e3
             low = median - np.array([r["q1_rmse_m"] for r in mine]) * 1e3
             high = np.array([r["q3_rmse_m"] for r in mine]) * 1e3 - median
-            axis.errorbar(k, median, yerr=[low, high], marker="o", capsize=3, label=model)
+            axis.errorbar(k, median, yerr=[low, high], capsize=3, label=model, **_style(model))
         v = variance.get(scenario)
         if v and v["median_m"] is not None:
             axis.axhspan(v["q1_m"] * 1e3, v["q3_m"] * 1e3, color="0.85", label="human variance (q1–q3)")
@@ -50,7 +64,7 @@ def error_plots(results: dict[str, Any], out: Path) -> list[Path]:
         axis.set_ylabel("median RMS error d (mm)")
         axis.set_title(f"{scenario}: median error vs K")
         axis.grid(True, which="both", alpha=0.3)
-        axis.legend(fontsize=8, ncol=2)
+        axis.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
         figure.tight_layout()
         path = out / f"error_{scenario}.png"
         figure.savefig(path, dpi=110)
