@@ -68,6 +68,9 @@ from .base import DemoSummary, Encoder, EncoderError, Hyperparameter, Model, che
 from .batch import DemoBatch
 
 CONDITIONING = ("start", "start_goal", "none")
+#: The innovation S = Σ_y + HΣHᵀ counts as singular below this ratio of its smallest to its
+#: largest eigenvalue (a duplicated exact via-point: ~1e-17; regular observations: ~1e-3).
+SINGULAR_INNOVATION = 1e-12
 
 
 def basis_variance(num_kernels: int, width: float) -> float:
@@ -305,13 +308,15 @@ class ProMPModel(Model):
         noise = block_diag(*covariances)  # Σ_y (MD, MD)
         cross = covariance @ h.T  # Σ Hᵀ (DK, MD)
         innovation = noise + h @ cross
-        try:
-            gain = np.linalg.solve(innovation, cross.T).T  # L = Σ Hᵀ S⁻¹
-        except np.linalg.LinAlgError:
+        # A repeated exact observation makes S singular only up to rounding, which LAPACK may
+        # or may not notice (it depends on the BLAS): test its conditioning explicitly.
+        spectrum = np.linalg.eigvalsh(0.5 * (innovation + innovation.T))
+        if not spectrum[0] > SINGULAR_INNOVATION * spectrum[-1]:
             raise EncoderError(
                 "condition: the observations are contradictory or redundant (singular innovation); "
                 "give the via-points a covariance or distinct phases"
-            ) from None
+            )
+        gain = np.linalg.solve(innovation, cross.T).T  # L = Σ Hᵀ S⁻¹
         conditioned_mean = mean + gain @ (targets.reshape(-1) - h @ mean)
         keep = np.eye(size) - gain @ h
         conditioned = keep @ covariance @ keep.T + gain @ noise @ gain.T
