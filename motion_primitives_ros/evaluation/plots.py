@@ -54,7 +54,7 @@ def error_plots(results: dict[str, Any], out: Path) -> list[Path]:
             median = np.array([r["median_rmse_m"] for r in mine]) * 1e3
             low = median - np.array([r["q1_rmse_m"] for r in mine]) * 1e3
             high = np.array([r["q3_rmse_m"] for r in mine]) * 1e3 - median
-            axis.errorbar(k, median, yerr=[low, high], capsize=3, label=model, **_style(model))
+            axis.errorbar(k, median, yerr=np.vstack([low, high]), capsize=3, label=model, **_style(model))
         v = variance.get(scenario)
         if v and v["median_m"] is not None:
             axis.axhspan(v["q1_m"] * 1e3, v["q3_m"] * 1e3, color="0.85", label="human variance (q1–q3)")
