@@ -106,7 +106,7 @@ def test_reproduction_gradient_matches_finite_differences():
     assert len(offsets[0]) != len(offsets[1])
     for kernels, dim in ((3, 3), (2, 1)):
         layout = ParameterLayout(kernels, dim)
-        data = ReproductionTargets.of([x[:, :dim] for x in offsets], 0.01)
+        data = ReproductionTargets.of([x[:, :dim] for x in offsets], 0.01, 0.05)
         vector = 0.3 * rng.standard_normal(kernels * layout.row_size)
         vector.reshape(kernels, -1)[:, 1 : 1 + dim] = offsets[0][rng.integers(len(offsets[0]), size=kernels), :dim]
         value, analytic = reproduction_objective(vector, layout, data, 0.05)

@@ -1,5 +1,5 @@
 """Stable Estimator of Dynamical Systems (Khansari-Zadeh & Billard 2011; paper §3.C;
-DESIGN §4.4), stable by construction and fitted in milliseconds.
+DESIGN §4.4), stable by construction; a single-movement fit takes tens of milliseconds.
 
 Model. In the goal frame (target x* at the origin, x ← x − goal) a first-order
 autonomous system
@@ -49,8 +49,8 @@ Fitting (deterministic given ``seed``):
    of every training demonstration from its own start, as half the mean squared error in
    units of the test's 2 cm (:func:`reproduction_objective`: explicit Euler,
    ``REPRODUCTION_SUBSTEPS`` steps per sample, gradient by the discrete adjoint), stopped
-   as soon as the test passes (checked every ``REPRODUCTION_CHECK`` iterations). The MSE optimum misses where a small velocity error adds up along the
-   path: with K = 3 it leaves the start at 0.2–0.5 m/s where the human moves at
+   as soon as the test passes (checked every ``REPRODUCTION_CHECK`` iterations). The MSE
+   optimum misses where a small velocity error adds up along the path: with K = 3 it leaves the start at 0.2–0.5 m/s where the human moves at
    0.02–0.04 m/s and stays 2–3 cm ahead; P penalizes exactly that;
 7. then restarts from the EM gating jittered by ``jitter`` (growing with the attempt), at
    most ``max_restarts`` — or ``max_restarts_many`` (2) for a fit on ``many_demos`` (10)
@@ -61,7 +61,7 @@ Fitting (deterministic given ``seed``):
    2 cm); the optimizer is not stopping early either (3× the iterations: 3.6 → 3.4 cm).
    With the reproduction stage (``bench/bench_seds.py --many 3``) the 41-demonstration set
    passes at its first attempt (1.8 s), the two sets of 98–99 end at 2.7–3.0 cm after 3
-   attempts (about 30 s each), so more attempts mostly cost time. A model that never
+   attempts (about 30 s per fit), so more attempts mostly cost time. A model that never
    passes is returned with ``fit_report.success`` false (the closest attempt by the
    test's error).
 
@@ -123,9 +123,10 @@ DYNAMICS_FTOL = 1e-8
 #: normalized lengths from the goal, and then returns this value with a zero gradient.
 DIVERGED = 1e3
 DIVERGED_OBJECTIVE = 1e10
-#: Euler steps per sample period in the reproduction objective.
-# 2.5 ms at 100 Hz. With 2 (5 ms) the Euler path of a stiff fit strays from the adaptive
-# one the test integrates, and K = 3 success on 40 movements fell to 97.5 % at 4× the time.
+#: Euler steps per sample period in the reproduction objective (2.5 ms at 100 Hz). With
+#: 2 (5 ms) the Euler path of a stiff fit strays from the adaptive one the test integrates:
+#: K = 3 success on 40 movements fell to 97.5 %, and the extra restarts made the whole
+#: K = 3 sweep take 4× as long (50 vs 13 s).
 REPRODUCTION_SUBSTEPS = 4
 #: The reproduction stage checks the paper's test every this many L-BFGS-B iterations.
 REPRODUCTION_CHECK = 10
@@ -288,10 +289,10 @@ class ReproductionTargets:
     targets: np.ndarray
     mask: np.ndarray
     dt: float
-    tolerance: float = 1.0
+    tolerance: float
 
     @classmethod
-    def of(cls, demos: Sequence[np.ndarray], dt: float, tolerance: float = 1.0) -> "ReproductionTargets":
+    def of(cls, demos: Sequence[np.ndarray], dt: float, tolerance: float) -> "ReproductionTargets":
         length = max(len(d) for d in demos)
         targets = np.zeros((len(demos), length, demos[0].shape[1]))
         mask = np.zeros((len(demos), length))
@@ -425,46 +426,39 @@ class SEDSDynamics:
         object.__setattr__(self, "_inverse", np.linalg.inv(cholesky))
         object.__setattr__(self, "_log_weights", np.log(self.priors)
                            - np.sum(np.log(np.diagonal(cholesky, axis1=1, axis2=2)), axis=1))
-        object.__setattr__(self, "_precisions", np.linalg.inv(self.covariances))
-        # For the one-point right-hand side: [L_k⁻¹; A_k] stacked, so one product per call
-        # gives the whitened offsets and every A_k x.
+        # [L_k⁻¹; A_k] stacked, so one product gives the whitened offsets and every A_k x.
         kernels, dim = self.means.shape
         inverse = self._inverse
         object.__setattr__(self, "_stacked", np.concatenate([inverse.reshape(kernels * dim, dim),
-                                                             self.matrices.reshape(kernels * dim, dim)]))
+                                                             self.matrices.reshape(kernels * dim, dim)]).T)
         object.__setattr__(self, "_offsets", np.einsum("kde,ke->kd", inverse, self.means))
+
+    def _terms(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """At positions (M, D): h (M, K), z_mk = L_k⁻¹(x_m − μ_k) (M, K, D) and A_k x_m
+        (M, K, D), in a few small products (the integrators call this one point at a time)."""
+        count, kernels = positions.shape[0], self.means.shape[0]
+        product = (positions @ self._stacked).reshape(count, 2, kernels, -1)
+        whitened = product[:, 0] - self._offsets
+        log_weights = self._log_weights - 0.5 * (whitened * whitened).sum(axis=-1)
+        weights = np.exp(log_weights - log_weights.max(axis=1, keepdims=True))
+        return weights / weights.sum(axis=1, keepdims=True), whitened, product[:, 1]
 
     def responsibilities(self, positions: np.ndarray) -> np.ndarray:
         """h (M, K) at positions (M, D)."""
-        whitened = np.einsum("kde,mke->mkd", self._inverse, positions[:, None, :] - self.means[None])
-        log_weights = self._log_weights - 0.5 * np.sum(whitened**2, axis=-1)
-        log_weights -= log_weights.max(axis=1, keepdims=True)
-        weights = np.exp(log_weights)
-        return weights / weights.sum(axis=1, keepdims=True)
+        return self._terms(positions)[0]
 
     def velocities(self, positions: np.ndarray) -> np.ndarray:
         """f at positions (M, D) → (M, D)."""
-        positions = np.atleast_2d(positions)
-        h = self.responsibilities(positions)
-        return np.einsum("mk,kde,me->md", h, self.matrices, positions)
-
-    def _point(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(h (K,), z_k = L_k⁻¹(x − μ_k) (K, D), A_k x (K, D)) at one point: the integrators'
-        calls, kept to a few small products."""
-        kernels = self.means.shape[0]
-        product = (self._stacked @ x).reshape(2, kernels, -1)
-        whitened = product[0] - self._offsets
-        log_weights = self._log_weights - 0.5 * (whitened * whitened).sum(axis=1)
-        weights = np.exp(log_weights - log_weights.max())
-        return weights / weights.sum(), whitened, product[1]
+        h, _, outputs = self._terms(np.atleast_2d(positions))
+        return np.matmul(h[:, None, :], outputs)[:, 0]
 
     def _rhs(self, _t: float, x: np.ndarray) -> np.ndarray:
-        h, _, outputs = self._point(x)
-        return h @ outputs
+        h, _, outputs = self._terms(x[None])
+        return h[0] @ outputs[0]
 
     def jacobian(self, _t: float, x: np.ndarray) -> np.ndarray:
         """∂f/∂x (D, D) at one point (module doc)."""
-        h, whitened, outputs = self._point(x)
+        h, whitened, outputs = (term[0] for term in self._terms(x[None]))
         slopes = -np.einsum("kd,kde->ke", whitened, self._inverse)  # ∇ log N_k = −L_k⁻ᵀ z_k
         gradients = h[:, None] * (slopes - h @ slopes)  # ∇h_k
         return np.einsum("k,kde->de", h, self.matrices) + outputs.T @ gradients
