@@ -23,6 +23,7 @@ from motion_primitives_ros.encoders.seds import (
     paper_parameter_count,
     relaxed_time_cap,
     reproduction_objective,
+    reproduction_substeps,
     stable_factors,
     stable_matrices,
 )
@@ -97,6 +98,12 @@ def test_gradient_matches_finite_differences():
         analytic = mse_objective(vector, *args)[1]
         numeric = optimize.approx_fprime(vector, lambda p: mse_objective(p, *args)[0], 1e-7)
         assert np.linalg.norm(analytic - numeric) <= 1e-5 * np.linalg.norm(analytic)
+
+
+def test_reproduction_steps_are_at_most_2_5_ms():
+    assert reproduction_substeps(0.01) == 4  # 100 Hz
+    assert reproduction_substeps(0.00245) == 1  # LASA
+    assert reproduction_substeps(0.01002) == 4 and reproduction_substeps(0.0076) == 4
 
 
 def test_reproduction_gradient_matches_finite_differences():

@@ -48,7 +48,7 @@ Fitting (deterministic given ``seed``):
    β = 1) from the attempt's closest candidate, where P is the integrated-trajectory error
    of every training demonstration from its own start, as half the mean squared error in
    units of the test's 2 cm (:func:`reproduction_objective`: explicit Euler,
-   ``REPRODUCTION_SUBSTEPS`` steps per sample, gradient by the discrete adjoint), stopped
+   steps of at most ``REPRODUCTION_STEP_S``, gradient by the discrete adjoint), stopped
    as soon as the test passes (checked every ``REPRODUCTION_CHECK`` iterations). The MSE
    optimum misses where a small velocity error adds up along the path: with K = 3 it leaves the start at 0.2–0.5 m/s where the human moves at
    0.02–0.04 m/s and stays 2–3 cm ahead; P penalizes exactly that;
@@ -123,11 +123,17 @@ DYNAMICS_FTOL = 1e-8
 #: normalized lengths from the goal, and then returns this value with a zero gradient.
 DIVERGED = 1e3
 DIVERGED_OBJECTIVE = 1e10
-#: Euler steps per sample period in the reproduction objective (2.5 ms at 100 Hz). With
-#: 2 (5 ms) the Euler path of a stiff fit strays from the adaptive one the test integrates:
-#: K = 3 success on 40 movements fell to 97.5 %, and the extra restarts made the whole
-#: K = 3 sweep take 4× as long (50 vs 13 s).
-REPRODUCTION_SUBSTEPS = 4
+#: Longest Euler step of the reproduction objective: 2.5 ms, i.e. 4 steps per sample at
+#: 100 Hz and 1 for LASA's 2.45 ms. With 5 ms the Euler path of a stiff fit strays from the
+#: adaptive one the test integrates: K = 3 success on 40 movements fell to 97.5 %, and the
+#: extra restarts made the whole K = 3 sweep take 4× as long (50 vs 13 s).
+REPRODUCTION_STEP_S = 0.0025
+
+
+def reproduction_substeps(sample_period: float) -> int:
+    """Euler steps per sample period so that none is longer than ``REPRODUCTION_STEP_S``
+    (1 % slack, so the jitter of a recorded 100 Hz stream still gives 4)."""
+    return max(1, int(np.ceil(sample_period / REPRODUCTION_STEP_S * (1.0 - 1e-2))))
 #: The reproduction stage checks the paper's test every this many L-BFGS-B iterations.
 REPRODUCTION_CHECK = 10
 INTEGRATORS = ("LSODA", "Radau", "BDF", "RK45", "DOP853")
@@ -302,16 +308,17 @@ class ReproductionTargets:
 
 
 def reproduction_objective(vector: np.ndarray, layout: ParameterLayout, data: ReproductionTargets,
-                           margin: float, substeps: int = REPRODUCTION_SUBSTEPS) -> tuple[float, np.ndarray]:
+                           margin: float, substeps: int | None = None) -> tuple[float, np.ndarray]:
     """P = ½ Σ_m Σ_n |x_m(t_n) − d_mn|² / (N τ²) and ∂P/∂vector (N samples in all, τ the
     test's tolerance: P is half the mean squared error in units of τ), with x_m the explicit
-    Euler integration (``substeps`` per sample period) of every demonstration from its start
-    at once; the gradient by the discrete adjoint λ_s = ∂P/∂x_s + (I + δ ∂f/∂x_s)ᵀ λ_(s+1),
+    Euler integration (``substeps`` per sample period, by default
+    :func:`reproduction_substeps`) of every demonstration from its start at once; the gradient by the discrete adjoint λ_s = ∂P/∂x_s + (I + δ ∂f/∂x_s)ᵀ λ_(s+1),
     ∂P/∂θ = δ Σ_s λ_(s+1)ᵀ ∂f(x_s)/∂θ (one batched vector–Jacobian product)."""
     logits, means, cholesky, lower, skew = layout.unpack(vector)
     matrices = stable_matrices(lower, skew, margin)
     inverse = np.linalg.inv(cholesky)
     log_weights = logits - np.sum(np.log(np.diagonal(cholesky, axis1=1, axis2=2)), axis=1)
+    substeps = reproduction_substeps(data.dt) if substeps is None else substeps
     step = data.dt / substeps
     count, length, dim = data.targets.shape
     steps = (length - 1) * substeps
@@ -746,7 +753,7 @@ class SEDSEncoder(Encoder):
 
         def combined(p: np.ndarray) -> tuple[float, np.ndarray]:
             j, dj = mse_objective(p, layout, x, v, self.margin)
-            q, dq = reproduction_objective(p, layout, targets, self.margin, REPRODUCTION_SUBSTEPS)
+            q, dq = reproduction_objective(p, layout, targets, self.margin)
             return j + weight * q, dj + weight * dq
 
         count = [0]
