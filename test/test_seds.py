@@ -116,10 +116,12 @@ def test_reproduction_gradient_matches_finite_differences():
         data = ReproductionTargets.of([x[:, :dim] for x in offsets], 0.01, 0.05)
         vector = 0.3 * rng.standard_normal(kernels * layout.row_size)
         vector.reshape(kernels, -1)[:, 1 : 1 + dim] = offsets[0][rng.integers(len(offsets[0]), size=kernels), :dim]
-        value, analytic = reproduction_objective(vector, layout, data, 0.05)
-        assert 0 < value < 1e9
-        numeric = optimize.approx_fprime(vector, lambda p: reproduction_objective(p, layout, data, 0.05)[0], 1e-7)
-        assert np.linalg.norm(analytic - numeric) <= 1e-5 * np.linalg.norm(analytic)
+        for substeps in (None, 1, 3):  # 4 at 100 Hz by default; the adjoint groups steps per sample
+            value, analytic = reproduction_objective(vector, layout, data, 0.05, substeps)
+            assert 0 < value < 1e9
+            numeric = optimize.approx_fprime(
+                vector, lambda p: reproduction_objective(p, layout, data, 0.05, substeps)[0], 1e-7)
+            assert np.linalg.norm(analytic - numeric) <= 1e-5 * np.linalg.norm(analytic)
 
 
 def test_dynamics_step_beats_every_other_stable_choice_for_its_gating():

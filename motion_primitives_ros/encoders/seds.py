@@ -242,7 +242,7 @@ def stable_factors(matrices: np.ndarray, margin: float) -> tuple[np.ndarray, np.
 def _gating(logits: np.ndarray, means: np.ndarray, cholesky: np.ndarray, positions: np.ndarray):
     """Responsibilities h (K, N) and whitened offsets z (K, N, D), L⁻¹ (K, D, D)."""
     inverse = np.linalg.inv(cholesky)
-    whitened = np.einsum("kde,kne->knd", inverse, positions[None] - means[:, None])
+    whitened = (positions[None] - means[:, None]) @ np.swapaxes(inverse, 1, 2)
     log_det = np.sum(np.log(np.diagonal(cholesky, axis1=1, axis2=2)), axis=1)
     log_weights = logits[:, None] - 0.5 * np.sum(whitened**2, axis=-1) - log_det[:, None]
     log_weights = log_weights - log_weights.max(axis=0, keepdims=True)
@@ -259,13 +259,14 @@ def _field_vjp(vector: np.ndarray, layout: ParameterLayout, positions: np.ndarra
     h, z, inverse = _gating(logits, means, cholesky, positions)
     if matrices is None:
         matrices = stable_matrices(lower, skew, margin)
-    predictions = np.einsum("kde,ne->knd", matrices, positions)  # y_kn = A_k x_n
-    field = np.einsum("kn,knd->nd", h, predictions)
-    g = h * np.einsum("knd,nd->kn", predictions - field, cotangent)
+    predictions = positions @ np.swapaxes(matrices, 1, 2)  # y_kn = A_k x_n (K, N, D)
+    field = np.matmul(h.T[:, None, :], predictions.transpose(1, 0, 2))[:, 0]  # Σ_k h_kn y_kn
+    g = h * np.add.reduce((predictions - field) * cotangent, axis=-1)
     g_sum = g.sum(axis=1)
-    grad_matrices = np.einsum("kn,nd,ne->kde", h, cotangent, positions)
-    grad_means = np.einsum("ked,ke->kd", inverse, np.einsum("kn,knd->kd", g, z))
-    spread = np.einsum("kn,knd,kne->kde", g, z, z) - g_sum[:, None, None] * np.eye(layout.dim)
+    grad_matrices = np.swapaxes(h[:, :, None] * cotangent, 1, 2) @ positions  # Σ_n h_kn c_n x_nᵀ
+    weighted = g[:, :, None] * z
+    grad_means = np.matmul(weighted.sum(axis=1)[:, None, :], inverse)[:, 0]  # L_k⁻ᵀ Σ_n g_kn z_kn
+    spread = np.swapaxes(weighted, 1, 2) @ z - g_sum[:, None, None] * np.eye(layout.dim)
     grad_cholesky = np.swapaxes(inverse, 1, 2) @ spread
     diagonal = np.arange(layout.dim)
     grad_cholesky[:, diagonal, diagonal] *= cholesky[:, diagonal, diagonal]
@@ -324,50 +325,65 @@ def reproduction_objective(vector: np.ndarray, layout: ParameterLayout, data: Re
     steps = (length - 1) * substeps
     scale = 1.0 / (float(np.sum(data.mask)) * data.tolerance**2)
     kernels = layout.num_kernels
-    # One product per step gives both (L_k⁻¹ x)_k and (A_k x)_k: x @ [whiten | dynamics].
-    whiten = inverse.transpose(2, 0, 1).reshape(dim, kernels * dim)
-    dynamics = matrices.transpose(2, 0, 1).reshape(dim, kernels * dim)
-    both = np.concatenate([whiten, dynamics], axis=1)
-    offsets = np.einsum("kde,ke->kd", inverse, means)
-    states = np.empty((steps + 1, count, dim))
+    # Homogeneous states (x, 1): one product per step gives z_k/√2 = L_k⁻¹(x − μ_k)/√2, so
+    # that Σ z² is already halved, and δ A_k x, so that the Euler update is one addition.
+    whiten = np.concatenate([inverse.transpose(2, 0, 1).reshape(dim, kernels * dim),
+                             -np.einsum("kde,ke->kd", inverse, means).reshape(1, kernels * dim)])
+    dynamics = np.concatenate([matrices.transpose(2, 0, 1).reshape(dim, kernels * dim),
+                               np.zeros((1, kernels * dim))])
+    both = np.concatenate([whiten / np.sqrt(2.0), step * dynamics], axis=1)
+    states = np.ones((steps + 1, count, dim + 1))
+    states[0, :, :dim] = data.starts
+    products = np.empty((steps, count, 2, kernels, dim))
     responsibilities = np.empty((steps, count, kernels))
-    whitened = np.empty((steps, count, kernels, dim))
-    outputs = np.empty((steps, count, kernels, dim))
-    fields = np.empty((steps, count, dim))
-    x = states[0] = data.starts
+    increments = np.empty((steps, count, 1, dim))
+    squares = np.empty((count, kernels, dim))
     with np.errstate(over="ignore", invalid="ignore", under="ignore"):
         for s in range(steps):
-            product = (x @ both).reshape(count, 2, kernels, dim)
-            z = whitened[s] = product[:, 0] - offsets
-            y = outputs[s] = product[:, 1]
-            lw = log_weights - 0.5 * (z * z).sum(axis=-1)
-            h = np.exp(lw - lw.max(axis=1, keepdims=True))
-            h /= h.sum(axis=1, keepdims=True)  # (M, K)
-            responsibilities[s] = h
-            f = fields[s] = np.matmul(h[:, None, :], y)[:, 0]
-            x = states[s + 1] = x + step * f
+            product = products[s]
+            np.matmul(states[s], both, out=product.reshape(count, -1))
+            np.square(product[:, 0], out=squares)
+            log_h = log_weights - np.add.reduce(squares, axis=-1)
+            log_h -= np.maximum.reduce(log_h, axis=1, keepdims=True)
+            h = np.exp(log_h, out=responsibilities[s])
+            h /= np.add.reduce(h, axis=1, keepdims=True)  # (M, K)
+            increment = np.matmul(h[:, None, :], product[:, 1], out=increments[s])
+            np.add(states[s, :, :dim], increment[:, 0], out=states[s + 1, :, :dim])
+    states = states[..., :dim]
     # Checked once: with over/invalid ignored, a blow-up leaves inf/nan or huge values behind.
     if not np.isfinite(states).all() or np.abs(states).max() > DIVERGED:  # Euler blew up: stiff model
         return DIVERGED_OBJECTIVE, np.zeros_like(vector)
     samples = states[::substeps]  # (T, M, D)
     error = data.mask.T[:, :, None] * (samples - np.swapaxes(data.targets, 0, 1))
     value = 0.5 * scale * float(np.sum(error**2))
-    cotangents = np.empty((steps, count, dim))
-    adjoint = np.zeros((count, dim))
-    # u @ back_matrix = Σ_k A_kᵀ u_k (first K·D rows) and Σ_k L_k⁻ᵀ w_k (last K·D rows).
-    back_matrix = np.concatenate([matrices.reshape(kernels * dim, dim), -inverse.reshape(kernels * dim, dim)])
-    stacked = np.empty((count, 2, kernels, dim))
     with np.errstate(over="ignore", invalid="ignore"):  # the adjoint of a near-divergent run
-        for s in range(steps - 1, -1, -1):
-            if (s + 1) % substeps == 0:
-                adjoint = adjoint + scale * error[(s + 1) // substeps]
-            cotangents[s] = step * adjoint
-            h, z, y, f = responsibilities[s], whitened[s], outputs[s], fields[s]
-            # λᵀ ∂f/∂x = Σ_k h_k A_kᵀλ + Σ_k h_k λ·(y_k − f) q_k,  q_k = −L_k⁻ᵀ z_k
-            g = h * ((y @ adjoint[:, :, None])[..., 0] - (f * adjoint).sum(axis=-1, keepdims=True))
-            np.multiply(h[:, :, None], adjoint[:, None], out=stacked[:, 0])
-            np.multiply(g[:, :, None], z, out=stacked[:, 1])
-            adjoint = adjoint + step * (stacked.reshape(count, -1) @ back_matrix)
+        # The step transitions T_s = I + δ ∂f/∂x_s at every step at once (row-vector form,
+        # λ_s = λ_(s+1) T_s), with δ ∂f/∂x = Σ_k h_k δA_k + Σ_k h_k (δy_k − δf) q_kᵀ and
+        # q_k = −L_k⁻ᵀ z_k, i.e. −Σ_k (h_k (δy_k − δf) ⊗ z_k) L_k⁻¹.
+        flat = steps * count
+        spread = responsibilities[..., None] * (products[:, :, 1] - increments)  # (S, M, K, D)
+        outer = (spread[..., :, None] * (np.sqrt(2.0) * products[:, :, 0, :, None, :]))  # (S, M, K, i, d)
+        transitions = (responsibilities.reshape(flat, kernels) @ (step * matrices).reshape(kernels, dim * dim)
+                       ).reshape(steps, count, dim, dim)
+        transitions -= (np.swapaxes(outer.reshape(flat, kernels, dim, dim), 1, 2).reshape(flat * dim, kernels * dim)
+                        @ inverse.reshape(kernels * dim, dim)).reshape(steps, count, dim, dim)
+        transitions += np.eye(dim)
+        groups = transitions.reshape(length - 1, substeps, count, dim, dim)
+        # partial[j] = T_top ⋯ T_(top−j+1), the product over a group's last j steps.
+        partial = np.empty((substeps + 1, length - 1, count, dim, dim))
+        partial[0] = np.eye(dim)
+        for j in range(substeps):
+            np.matmul(partial[j], groups[:, substeps - 1 - j], out=partial[j + 1])
+        # The adjoint at the top of each group: μ_(n−1) = μ_n P_n + ∂P/∂x(t_n), P_n = partial[substeps].
+        injected = scale * error[1:, :, None, :]
+        tops = np.empty((length - 1, count, 1, dim))
+        tops[-1] = injected[-1]
+        for n in range(length - 2, 0, -1):
+            np.matmul(tops[n], partial[substeps, n], out=tops[n - 1])
+            tops[n - 1] += injected[n - 1]
+        # λ after step (n, i) is μ_n partial[substeps − 1 − i]; ∂P/∂θ takes δ λ as cotangent.
+        within = (tops[None] @ partial[substeps - 1 :: -1])[..., 0, :]  # (substeps, N − 1, M, D)
+        cotangents = step * np.moveaxis(within, 0, 1)
         gradient = _field_vjp(vector, layout, states[:-1].reshape(-1, dim), cotangents.reshape(-1, dim),
                               margin, matrices)[1]
     if not np.isfinite(gradient).all():
