@@ -23,7 +23,7 @@ from motion_primitives_ros.encoders.seds import (
     paper_parameter_count,
     relaxed_time_cap,
     reproduction_objective,
-    reproduction_substeps,
+    reproduction_grid,
     stable_factors,
     stable_matrices,
 )
@@ -100,10 +100,13 @@ def test_gradient_matches_finite_differences():
         assert np.linalg.norm(analytic - numeric) <= 1e-5 * np.linalg.norm(analytic)
 
 
-def test_reproduction_steps_are_at_most_2_5_ms():
-    assert reproduction_substeps(0.01) == 4  # 100 Hz
-    assert reproduction_substeps(0.00245) == 1  # LASA
-    assert reproduction_substeps(0.01002) == 4 and reproduction_substeps(0.0076) == 4
+def test_reproduction_steps_are_2_5_ms_or_a_400th_of_a_long_movement():
+    assert reproduction_grid(0.01, 0.82) == (1, 4)  # 100 Hz, the synthetic set: 2.5 ms steps
+    assert reproduction_grid(0.01002, 0.9) == (1, 4) and reproduction_grid(0.0076, 0.5) == (1, 4)
+    assert reproduction_grid(0.01, 1.6) == (1, 3)  # a 1.6 s movement: steps up to 4 ms
+    assert reproduction_grid(0.00245, 2.45) == (2, 1)  # LASA: every other sample, 500 steps
+    assert reproduction_grid(0.0072, 7.17) == (2, 1)
+    assert reproduction_grid(0.001, 0.1) == (2, 1)  # 1 kHz: no step shorter than needed
 
 
 def test_reproduction_gradient_matches_finite_differences():
@@ -114,6 +117,7 @@ def test_reproduction_gradient_matches_finite_differences():
     for kernels, dim in ((3, 3), (2, 1)):
         layout = ParameterLayout(kernels, dim)
         data = ReproductionTargets.of([x[:, :dim] for x in offsets], 0.01, 0.05)
+        assert data.substeps == 4
         vector = 0.3 * rng.standard_normal(kernels * layout.row_size)
         vector.reshape(kernels, -1)[:, 1 : 1 + dim] = offsets[0][rng.integers(len(offsets[0]), size=kernels), :dim]
         for substeps in (None, 1, 3):  # 4 at 100 Hz by default; the adjoint groups steps per sample

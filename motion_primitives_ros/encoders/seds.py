@@ -46,12 +46,18 @@ Fitting (deterministic given ``seed``):
    test again;
 6. on failure, the reproduction stage: L-BFGS-B on ``J + β P`` (``reproduction_weight``
    β = 1) from the attempt's closest candidate, where P is the integrated-trajectory error
-   of every training demonstration from its own start, as half the mean squared error in
-   units of the test's 2 cm (:func:`reproduction_objective`: explicit Euler,
-   steps of at most ``REPRODUCTION_STEP_S``, gradient by the discrete adjoint), stopped
-   as soon as the test passes (checked every ``REPRODUCTION_CHECK`` iterations). The MSE
-   optimum misses where a small velocity error adds up along the path: with K = 3 it leaves the start at 0.2–0.5 m/s where the human moves at
-   0.02–0.04 m/s and stays 2–3 cm ahead; P penalizes exactly that;
+   of the first demonstration (the one the test reproduces) from its start, as half the
+   mean squared error in units of the test's 2 cm (:func:`reproduction_objective`:
+   explicit Euler on the grid of :func:`reproduction_grid`, gradient by the discrete
+   adjoint), stopped as soon as the test passes (checked every ``REPRODUCTION_CHECK``
+   iterations); J keeps fitting every demonstration. The MSE optimum misses where a small
+   velocity error adds up along the path: with K = 3 it leaves the start at 0.2–0.5 m/s
+   where the human moves at 0.02–0.04 m/s and stays 2–3 cm ahead; P penalizes exactly
+   that. P used to cover every training demonstration; on few-demo sets (6 demos of two
+   targets) the stage then plateaued 10–50 % above the test's bound, and on 21
+   interpolation sets of participant p01 at K = 3 it took 122 s for 20 successes, against
+   14 s for 21 with P on the first demonstration (generalization medians 36.1 vs 26.9 mm
+   at K = 3, 21.7 vs 23.9 mm at K = 5);
 7. then restarts from the EM gating jittered by ``jitter`` (growing with the attempt), at
    most ``max_restarts`` — or ``max_restarts_many`` (2) for a fit on ``many_demos`` (10)
    or more demonstrations: the pooled model of a many-demo set (40–100 demonstrations of
@@ -124,16 +130,28 @@ DYNAMICS_FTOL = 1e-8
 DIVERGED = 1e3
 DIVERGED_OBJECTIVE = 1e10
 #: Longest Euler step of the reproduction objective: 2.5 ms, i.e. 4 steps per sample at
-#: 100 Hz and 1 for LASA's 2.45 ms. With 5 ms the Euler path of a stiff fit strays from the
-#: adaptive one the test integrates: K = 3 success on 40 movements fell to 97.5 %, and the
-#: extra restarts made the whole K = 3 sweep take 4× as long (50 vs 13 s).
+#: 100 Hz. With 5 ms the Euler path of a stiff fit strays from the adaptive one the test
+#: integrates: K = 3 success on 40 movements fell to 97.5 %, and the extra restarts made the
+#: whole K = 3 sweep take 4× as long (50 vs 13 s).
 REPRODUCTION_STEP_S = 0.0025
+#: ... unless the demonstration is long: the step then grows with its duration so that it
+#: takes at most this many (a field fitted to a slower movement is proportionally less
+#: stiff). The synthetic set's movements (< 1.2 s) keep 2.5 ms; LASA's 2.4–7.2 s demos of
+#: 1,000 samples get 500 steps instead of 1,000–3,000.
+REPRODUCTION_MAX_STEPS = 400
 
 
-def reproduction_substeps(sample_period: float) -> int:
-    """Euler steps per sample period so that none is longer than ``REPRODUCTION_STEP_S``
-    (1 % slack, so the jitter of a recorded 100 Hz stream still gives 4)."""
-    return max(1, int(np.ceil(sample_period / REPRODUCTION_STEP_S * (1.0 - 1e-2))))
+def reproduction_grid(sample_period: float, duration: float) -> tuple[int, int]:
+    """(stride, substeps): the reproduction objective compares every ``stride``-th sample and
+    takes ``substeps`` Euler steps between compared samples, so that no step is longer than
+    max(``REPRODUCTION_STEP_S``, duration / ``REPRODUCTION_MAX_STEPS``) (1 % slack, so the
+    jitter of a recorded 100 Hz stream still gives 4 substeps)."""
+    limit = max(REPRODUCTION_STEP_S, duration / REPRODUCTION_MAX_STEPS)
+    if sample_period * (1.0 - 1e-2) > limit:
+        return 1, int(np.ceil(sample_period / limit * (1.0 - 1e-2)))
+    return max(1, int(np.floor(limit / sample_period * (1.0 + 1e-2)))), 1
+
+
 #: The reproduction stage checks the paper's test every this many L-BFGS-B iterations.
 REPRODUCTION_CHECK = 10
 INTEGRATORS = ("LSODA", "Radau", "BDF", "RK45", "DOP853")
@@ -288,38 +306,44 @@ def mse_objective(vector: np.ndarray, layout: ParameterLayout, positions: np.nda
 
 @dataclass(frozen=True)
 class ReproductionTargets:
-    """Demonstrations (goal frame, normalized units) for the reproduction objective:
-    ``starts`` (M, D), ``targets`` (M, T, D) padded, ``mask`` (M, T), sample period ``dt``
-    and the test's 2 cm ``tolerance`` in the same units (P's unit of error)."""
+    """Demonstrations (goal frame, normalized units) for the reproduction objective, on the
+    grid of :func:`reproduction_grid`: ``starts`` (M, D), ``targets`` (M, T, D) padded,
+    ``mask`` (M, T), their spacing ``dt``, the Euler ``substeps`` per spacing and the test's
+    2 cm ``tolerance`` in the same units (P's unit of error)."""
 
     starts: np.ndarray
     targets: np.ndarray
     mask: np.ndarray
     dt: float
     tolerance: float
+    substeps: int
 
     @classmethod
-    def of(cls, demos: Sequence[np.ndarray], dt: float, tolerance: float) -> "ReproductionTargets":
+    def of(cls, demos: Sequence[np.ndarray], sample_period: float, tolerance: float) -> "ReproductionTargets":
+        duration = (max(len(d) for d in demos) - 1) * sample_period
+        stride, substeps = reproduction_grid(sample_period, duration)
+        demos = [d[::stride] for d in demos]
         length = max(len(d) for d in demos)
         targets = np.zeros((len(demos), length, demos[0].shape[1]))
         mask = np.zeros((len(demos), length))
         for index, demo in enumerate(demos):
             targets[index, : len(demo)], mask[index, : len(demo)] = demo, 1.0
-        return cls(targets[:, 0].copy(), targets, mask, dt, tolerance)
+        return cls(targets[:, 0].copy(), targets, mask, stride * sample_period, tolerance, substeps)
 
 
 def reproduction_objective(vector: np.ndarray, layout: ParameterLayout, data: ReproductionTargets,
                            margin: float, substeps: int | None = None) -> tuple[float, np.ndarray]:
     """P = ½ Σ_m Σ_n |x_m(t_n) − d_mn|² / (N τ²) and ∂P/∂vector (N samples in all, τ the
     test's tolerance: P is half the mean squared error in units of τ), with x_m the explicit
-    Euler integration (``substeps`` per sample period, by default
-    :func:`reproduction_substeps`) of every demonstration from its start at once; the gradient by the discrete adjoint λ_s = ∂P/∂x_s + (I + δ ∂f/∂x_s)ᵀ λ_(s+1),
-    ∂P/∂θ = δ Σ_s λ_(s+1)ᵀ ∂f(x_s)/∂θ (one batched vector–Jacobian product)."""
+    Euler integration (``substeps`` per target spacing, by default ``data.substeps``) of
+    every target demonstration from its start at once; the gradient by the discrete adjoint
+    λ_s = ∂P/∂x_s + (I + δ ∂f/∂x_s)ᵀ λ_(s+1), ∂P/∂θ = δ Σ_s λ_(s+1)ᵀ ∂f(x_s)/∂θ (one
+    batched vector–Jacobian product)."""
     logits, means, cholesky, lower, skew = layout.unpack(vector)
     matrices = stable_matrices(lower, skew, margin)
     inverse = np.linalg.inv(cholesky)
     log_weights = logits - np.sum(np.log(np.diagonal(cholesky, axis1=1, axis2=2)), axis=1)
-    substeps = reproduction_substeps(data.dt) if substeps is None else substeps
+    substeps = data.substeps if substeps is None else substeps
     step = data.dt / substeps
     count, length, dim = data.targets.shape
     steps = (length - 1) * substeps
@@ -613,7 +637,7 @@ class SEDSEncoder(Encoder):
                                                 "failed test (0: dynamics step only)", minimum=0, maximum=10000),
         "reproduction_weight": Hyperparameter(1.0, "β of the reproduction stage: after a failed test on "
                                               "the MSE optimum, minimize J + β P (P: integrated-trajectory "
-                                              "error of the demonstrations; 0: off)", minimum=0.0, maximum=1e6),
+                                              "error of the first demonstration; 0: off)", minimum=0.0, maximum=1e6),
         "reproduction_iterations": Hyperparameter(100, "L-BFGS-B iterations of the reproduction stage",
                                                   minimum=0, maximum=10000),
         "em_regularization": Hyperparameter(1e-3, "ε of EM over (x, ẋ), in normalized units",
@@ -687,7 +711,7 @@ class SEDSEncoder(Encoder):
         gating = (np.log(np.maximum(mixture.priors, 1e-300)), mixture.means[:, :dim],
                   np.linalg.cholesky(mixture.covariances[:, :dim, :dim]))
         first = demos[0]
-        targets = ReproductionTargets.of([o / length for o in offsets], first.sample_period,
+        targets = ReproductionTargets.of([offsets[0] / length], first.sample_period,
                                          REPRODUCTION_TOLERANCE_M / length)
         return self._optimize(DemoSummary.of(demos), x, v, length, gating, targets,
                               first.positions - first.goal, first.t)
@@ -701,7 +725,7 @@ class SEDSEncoder(Encoder):
         rng = np.random.default_rng(h["seed"])
         best: tuple[float, SEDSDynamics, FitReport] | None = None
         iterations = 0
-        restarts = self.restarts_for(len(targets.starts))
+        restarts = self.restarts_for(len(summary.starts))
         for attempt in range(restarts + 1):
             logits, means, cholesky = gating
             if attempt:
