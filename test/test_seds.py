@@ -109,6 +109,32 @@ def test_reproduction_steps_are_2_5_ms_or_a_400th_of_a_long_movement():
     assert reproduction_grid(0.001, 0.1) == (2, 1)  # 1 kHz: no step shorter than needed
 
 
+def test_reproduction_targets_follow_the_grid():
+    long = np.cumsum(np.full((1000, 2), 1e-3), axis=0)[::-1]  # LASA-like: 1,000 samples at 2.45 ms
+    data = ReproductionTargets.of([long, long[:-100]], 0.00245, 0.05)
+    assert (data.substeps, data.dt) == (1, 0.0049)  # every other sample, one Euler step each
+    assert data.targets.shape == (2, 500, 2) and data.mask.sum() == 500 + 450
+    np.testing.assert_array_equal(data.targets[0], long[::2])
+    np.testing.assert_array_equal(data.starts, [long[0], long[0]])
+
+
+def test_the_reproduction_stage_reproduces_the_first_demonstration(monkeypatch):
+    import motion_primitives_ros.encoders.seds as seds
+
+    seen = []
+    original = seds.reproduction_objective
+
+    def spy(vector, layout, data, margin, substeps=None):
+        seen.append(data.targets.shape[0])
+        return original(vector, layout, data, margin, substeps)
+
+    monkeypatch.setattr(seds, "reproduction_objective", spy)
+    demos = human_like_set(3, seed=8)
+    # One kernel cannot pass the test on three movements: the stage runs on every attempt.
+    model = make_encoder("seds", 1, max_restarts=1, refinement_iterations=0, reproduction_iterations=3).fit(demos)
+    assert not model.optimization_success and seen and set(seen) == {1}
+
+
 def test_reproduction_gradient_matches_finite_differences():
     rng = np.random.default_rng(4)
     demos = human_like_set(2, seed=6)
