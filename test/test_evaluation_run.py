@@ -9,6 +9,7 @@ from motion_primitives_ros.bags import write_dataset
 from motion_primitives_ros.cli import main
 from motion_primitives_ros.dataset import synth
 from motion_primitives_ros.evaluation import protocol
+from motion_primitives_ros.evaluation.runner import default_specs
 from motion_primitives_ros.metrics import rmse
 from motion_primitives_ros import make_encoder
 
@@ -32,7 +33,8 @@ def test_results_follow_the_contract_and_the_numbers_are_right(tiny_bag, tmp_pat
     results = json.loads((tmp_path / "results.json").read_text())
     assert set(results) == {"dataset", "coverage", "reconstruction", "generalization", "human_variance",
                             "seds_convergence"}
-    assert results["coverage"] == {"dmp": ["p01"], "ocp": ["p01"]}
+    everything = {s: ["p01"] for s in ("reconstruction", "interpolation", "extrapolation", "many")}
+    assert results["coverage"] == {"dmp": everything, "ocp": everything}
     assert results["dataset"]["movements"] == len(demos)
     assert results["dataset"]["actions"] == ["push", "put_on_top"]
     rows = {(r["model"], r["K"]): r for r in results["reconstruction"]}
@@ -81,11 +83,12 @@ def test_seds_can_be_limited_to_some_participants(tmp_path):
     assert main(["evaluate", str(bag), "--out", str(out), "--models", "dmp,seds", "--kernels", "5", "--jobs", "1",
                  "--protocol", "reconstruction", "--seds-participants", "p02", "--no-plots"]) == 0
     results = json.loads((out / "results.json").read_text())
-    assert results["coverage"] == {"dmp": ["p01", "p02"], "seds": ["p02"], "seds*": ["p02"]}
+    assert results["coverage"] == {"dmp": {"reconstruction": ["p01", "p02"]}, "seds": {"reconstruction": ["p02"]},
+                                   "seds*": {"reconstruction": ["p02"]}}
     rows = {r["model"]: r for r in results["reconstruction"]}
     assert rows["seds"]["n"] == sum(d.participant == "p02" for d in demos) < rows["dmp"]["n"] == len(demos)
     assert sorted(p.name.split("-")[3] for p in (out / "tasks").glob("*seds*")) == ["p02"]
-    assert "seds: p02" in (out / "report.md").read_text()
+    assert "seds reconstruction: p02" in (out / "report.md").read_text()
     assert main(["evaluate", str(bag), "--out", str(out), "--models", "seds", "--seds-participants", "p09"]) == 2
 
 
@@ -96,3 +99,11 @@ def test_bad_arguments_are_reported(tiny_bag, tmp_path, capsys):
     assert main(["evaluate", str(bag), "--out", str(tmp_path), "--models", "dnp"]) == 2
     assert "--models: 'dnp' is unknown" in capsys.readouterr().err
     assert main(["evaluate", str(tmp_path / "missing.mcap"), "--out", str(tmp_path)]) == 2
+
+
+def test_every_framework_runs_in_every_scenario_it_supports():
+    specs = {spec.name: spec for spec in default_specs()}
+    assert set(specs) == {"dmp", "ocp", "tbgmr", "tpgmm", "seds", "promp"}
+    assert specs["seds"].kernels == (3, 4, 5, 6, 7)  # the paper's SEDS range
+    assert specs["seds"].scenarios == ("reconstruction", "interpolation", "extrapolation", "many", "leave_one_out")
+    assert specs["tbgmr"].scenarios == ("reconstruction",) and "reconstruction" not in specs["tpgmm"].scenarios

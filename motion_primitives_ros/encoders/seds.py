@@ -60,14 +60,12 @@ Fitting (deterministic given ``seed``):
    at K = 3, 21.7 vs 23.9 mm at K = 5);
 7. then restarts from the EM gating jittered by ``jitter`` (growing with the attempt), at
    most ``max_restarts`` — or ``max_restarts_many`` (2) for a fit on ``many_demos`` (10)
-   or more demonstrations: the pooled model of a many-demo set (40–100 demonstrations of
-   one action to different goals, synthetic participant p01) misses its first
-   demonstration by 2.7–3.6 cm at K = 3 after one attempt, and that demonstration is not
-   atypical (the median over the training demonstrations is 4.8–9.0 cm, none within
-   2 cm); the optimizer is not stopping early either (3× the iterations: 3.6 → 3.4 cm).
-   With the reproduction stage (``bench/bench_seds.py --many 3``) the 41-demonstration set
-   passes at its first attempt (1.8 s), the two sets of 98–99 end at 2.7–3.0 cm after 3
-   attempts (about 30 s per fit), so more attempts mostly cost time. A model that never
+   or more demonstrations, where each attempt costs about a second. With P on all
+   demonstrations the pooled model of a many-demo set (40–100 demonstrations of one action
+   to different goals, synthetic participant p01) ended 2.7–3.0 cm from its first
+   demonstration after 3 attempts (about 30 s per fit); with P on the first one the three
+   probed sets (``bench/bench_seds.py --many 3``: 41, 98 and 99 demonstrations, K = 3)
+   pass at the first attempt in 0.7–1.6 s. A model that never
    passes is returned with ``fit_report.success`` false (the closest attempt by the
    test's error).
 
@@ -628,8 +626,8 @@ class SEDSEncoder(Encoder):
         "max_restarts": Hyperparameter(20, "restarts after the success test fails", minimum=0, maximum=200),
         "many_demos": Hyperparameter(10, "fits on at least this many demonstrations get max_restarts_many",
                                      minimum=2, maximum=100000),
-        "max_restarts_many": Hyperparameter(2, "restarts of a fit on many demonstrations (the pooled model "
-                                            "rarely passes the test, and each attempt costs seconds)",
+        "max_restarts_many": Hyperparameter(2, "restarts of a fit on many demonstrations (each attempt "
+                                            "costs about a second there)",
                                             minimum=0, maximum=200),
         "jitter": Hyperparameter(0.3, "relative perturbation of the EM gating per restart",
                                  minimum=0.0, maximum=3.0),

@@ -64,8 +64,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="one participant, K in {3, 7, 11} (SEDS: reconstruction at K = 7 only): a few minutes")
     parser.add_argument("--variants", action="store_true",
                         help="also the appendix's DMP/OCP generalization variants (end-point, distance)")
-    parser.add_argument("--seds-many", action="store_true",
-                        help="also fit SEDS on the many-demo sets (slow: about 30 s per fit of ~100 demos)")
     parser.add_argument("--seds-participants", type=_csv, default=None,
                         help="run SEDS for these participants only (its fits cost about 100x the "
                              "others'; default: every participant of the run)")
@@ -88,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
         participants = participants[:1]
         demos = [d for d in demos if d.participant in participants]
     kernels = args.kernels or (QUICK_KERNELS if args.quick else tuple(range(3, 12)))
-    specs = default_specs(kernels, variants=args.variants, seds_many=args.seds_many)
+    specs = default_specs(kernels, variants=args.variants)
     if args.quick:
         # SEDS fits that fail the paper's test restart (seconds each, most at K = 3, and
         # always on few-demo sets): a quick run only reconstructs with it, at its largest K.

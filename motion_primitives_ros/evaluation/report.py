@@ -74,10 +74,12 @@ def summarize_results(records: Sequence[dict[str, Any]], dataset: dict[str, Any]
             "endpoint_convergence_success": float(np.mean([bool(r.get("endpoint_converged")) for r in relaxed]))
             if relaxed else None,
         })
-    coverage = defaultdict(set)
+    coverage: dict[str, dict[str, set]] = defaultdict(lambda: defaultdict(set))
     for record in records:
-        coverage[record["model"]].add(record["participant"])
-    return {"dataset": dataset, "coverage": {model: sorted(found) for model, found in sorted(coverage.items())},
+        coverage[record["model"]][record["scenario"]].add(record["participant"])
+    return {"dataset": dataset,
+            "coverage": {model: {scenario: sorted(found) for scenario, found in sorted(by_scenario.items())}
+                         for model, by_scenario in sorted(coverage.items())},
             "reconstruction": reconstruction, "generalization": generalization,
             "human_variance": variance, "seds_convergence": seds}
 
@@ -104,10 +106,11 @@ def render_markdown(results: dict[str, Any]) -> str:
              f"{len(dataset['actions'])} action(s). Errors in mm: median d (q1–q3); "
              "failed fits are counted, not averaged.", ""]
     everyone = set(dataset["participants"])
-    partial = {model: found for model, found in results.get("coverage", {}).items() if set(found) != everyone}
+    partial = [f"{model} {scenario}: {', '.join(found)}"
+               for model, by_scenario in results.get("coverage", {}).items()
+               for scenario, found in by_scenario.items() if set(found) != everyone]
     if partial:
-        lines += ["Models run on some participants only (their figures cover those): "
-                  + "; ".join(f"{model}: {', '.join(found)}" for model, found in partial.items()) + ".", ""]
+        lines += ["Models run on some participants only (their figures cover those): " + "; ".join(partial) + ".", ""]
 
     def error_cell(row):
         if row is None or row["median_rmse_m"] is None:

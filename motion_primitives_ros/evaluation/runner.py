@@ -59,11 +59,9 @@ class ModelSpec:
 ALL_KERNELS = tuple(range(3, 12))
 SEDS_KERNELS = tuple(range(3, 8))
 GENERALIZATION = ("interpolation", "extrapolation", "many", "leave_one_out")
-SEDS_GENERALIZATION = ("interpolation", "extrapolation", "leave_one_out")
 
 
-def default_specs(kernels: Sequence[int] = ALL_KERNELS, variants: bool = False,
-                  seds_many: bool = False) -> list[ModelSpec]:
+def default_specs(kernels: Sequence[int] = ALL_KERNELS, variants: bool = False) -> list[ModelSpec]:
     """The paper's comparison: every framework in the scenarios it supports."""
     kernels = tuple(kernels)
     seds_kernels = tuple(k for k in kernels if k in SEDS_KERNELS) or (min(kernels),)
@@ -72,15 +70,9 @@ def default_specs(kernels: Sequence[int] = ALL_KERNELS, variants: bool = False,
         ModelSpec("ocp", kernels, ("reconstruction",) + GENERALIZATION),
         ModelSpec("tbgmr", kernels, ("reconstruction",), ("plain", "exact")),
         ModelSpec("tpgmm", kernels, GENERALIZATION, ("plain", "exact")),
-        # SEDS on the many-demo sets: a fit on ~100 demonstrations takes about 30 s here and
-        # fails the paper's success test after its restarts in 2 of 3 probed cases
-        # (bench/bench_seds.py --many 3), so it is left out by default; --seds-many puts it back.
-        ModelSpec("seds", seds_kernels, ("reconstruction",) + SEDS_GENERALIZATION, ("plain", "relaxed")),
+        ModelSpec("seds", seds_kernels, ("reconstruction",) + GENERALIZATION, ("plain", "relaxed")),
         ModelSpec("promp", kernels, ("reconstruction",) + GENERALIZATION, ("plain", "exact")),
     ]
-    if seds_many:
-        specs = [ModelSpec("seds", seds_kernels, ("reconstruction",) + GENERALIZATION, ("plain", "relaxed"))
-                 if spec.encoder == "seds" else spec for spec in specs]
     if variants:  # the appendix's DMP/OCP generalization variants
         for name in ("dmp", "ocp"):
             for method in ("endpoint", "distance"):
