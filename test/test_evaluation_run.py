@@ -36,6 +36,7 @@ def test_results_follow_the_contract_and_the_numbers_are_right(tiny_bag, tmp_pat
     everything = {s: ["p01"] for s in ("reconstruction", "interpolation", "extrapolation", "many")}
     assert results["coverage"] == {"dmp": everything, "ocp": everything}
     assert results["dataset"]["movements"] == len(demos)
+    assert results["dataset"]["tasks"] == {"planned": 8, "finished": 8}  # 2 models × 4 scenarios, one K
     assert results["dataset"]["actions"] == ["push", "put_on_top"]
     rows = {(r["model"], r["K"]): r for r in results["reconstruction"]}
     assert set(rows) == {("dmp", 5), ("ocp", 5)}
@@ -65,6 +66,18 @@ def test_a_rerun_reuses_finished_tasks(tiny_bag, tmp_path):
     stamps = [f.stat().st_mtime_ns for f in files]
     assert run(bag, tmp_path, "--no-plots", "--protocol", "reconstruction") == 0
     assert [f.stat().st_mtime_ns for f in sorted((tmp_path / "tasks").iterdir())] == stamps
+
+
+def test_report_only_fits_nothing_and_says_what_is_missing(tiny_bag, tmp_path):
+    bag, demos = tiny_bag
+    assert run(bag, tmp_path, "--no-plots", "--protocol", "reconstruction") == 0
+    files = sorted((tmp_path / "tasks").iterdir())
+    assert run(bag, tmp_path, "--no-plots", "--report-only") == 0  # asks for few and many too
+    assert sorted((tmp_path / "tasks").iterdir()) == files
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert results["dataset"]["tasks"] == {"planned": 4 * len(files), "finished": len(files)}
+    assert {r["model"] for r in results["reconstruction"]} == {"dmp", "ocp"} and not results["generalization"]
+    assert f"Partial: {len(files)} of the run's {4 * len(files)} tasks are finished" in (tmp_path / "report.md").read_text()
 
 
 def test_plots_are_written(tiny_bag, tmp_path):

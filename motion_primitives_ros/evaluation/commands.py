@@ -68,6 +68,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="run SEDS for these participants only (its fits cost about 100x the "
                              "others'; default: every participant of the run)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    parser.add_argument("--report-only", action="store_true",
+                        help="fit nothing: write results.json, report.md and the plots from the tasks "
+                             "already finished in --out (e.g. while a long run goes on)")
     parser.set_defaults(run=run)
 
 
@@ -108,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
     scenarios = applicable_scenarios(demos, dict.fromkeys(requested))
     results = evaluate(demos, specs, scenarios, participants, args.out, jobs=args.jobs,
                        loader=functools.partial(load_demonstrations, args.bag, tuple(participants)),
-                       dataset_path=args.bag, plots=not args.no_plots)
+                       dataset_path=args.bag, plots=not args.no_plots, report_only=args.report_only)
     elapsed = time.perf_counter() - started
     print(f"evaluated {results['dataset']['movements']} movements of {len(participants)} participant(s) "
           f"in {elapsed:.1f} s")
@@ -120,12 +123,16 @@ def run(args: argparse.Namespace) -> int:
 
 def evaluate(demos: Sequence[LabeledDemonstration], specs: Sequence[ModelSpec], scenarios: Sequence[str],
              participants: Sequence[str], out: Path, *, jobs: int = 1, loader=None, dataset_path: str = "",
-             plots: bool = True) -> dict:
-    """Run the protocol and write results.json, report.md and the figures into ``out``."""
+             plots: bool = True, report_only: bool = False) -> dict:
+    """Run the protocol and write results.json, report.md and the figures into ``out``
+    (``report_only``: from the tasks already finished there, fitting nothing)."""
     out.mkdir(parents=True, exist_ok=True)
     tasks = [Task(spec, k, participant, scenario)
              for spec in specs for scenario in scenarios if scenario in spec.scenarios
              for k in spec.kernels for participant in participants if spec.covers(participant)]
+    planned = len(tasks)
+    if report_only:
+        tasks = [task for task in tasks if (out / "tasks" / f"{task.id}.json").exists()]
     records = run_tasks(tasks, demos, out / "tasks", jobs=jobs, loader=loader)
     variance = {}
     for scenario in scenarios:
@@ -135,7 +142,7 @@ def evaluate(demos: Sequence[LabeledDemonstration], specs: Sequence[ModelSpec], 
             values += protocol.human_variance_pairs(local, cases_for(local, scenario, "dmp"))
         variance[scenario] = values
     dataset = {"path": str(dataset_path), "movements": len(demos), "participants": list(participants),
-               "actions": sorted({d.action for d in demos})}
+               "actions": sorted({d.action for d in demos}), "tasks": {"planned": planned, "finished": len(tasks)}}
     results = summarize_results(records, dataset, variance)
     write_json_atomically(out / "results.json", results)
     report = render_markdown(results)

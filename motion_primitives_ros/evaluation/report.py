@@ -105,6 +105,10 @@ def render_markdown(results: dict[str, Any]) -> str:
              f"{dataset['movements']} movements, {len(dataset['participants'])} participant(s), "
              f"{len(dataset['actions'])} action(s). Errors in mm: median d (q1–q3); "
              "failed fits are counted, not averaged.", ""]
+    tasks = dataset.get("tasks")
+    if tasks and tasks["finished"] < tasks["planned"]:
+        lines += [f"Partial: {tasks['finished']} of the run's {tasks['planned']} tasks are finished "
+                  "(the coverage below says which).", ""]
     everyone = set(dataset["participants"])
     partial = [f"{model} {scenario}: {', '.join(found)}"
                for model, by_scenario in results.get("coverage", {}).items()
