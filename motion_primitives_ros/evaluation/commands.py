@@ -65,8 +65,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--variants", action="store_true",
                         help="also the appendix's DMP/OCP generalization variants (end-point, distance)")
     parser.add_argument("--seds-participants", type=_csv, default=None,
-                        help="run SEDS for these participants only (its fits cost about 100x the "
-                             "others'; default: every participant of the run)")
+                        help="run SEDS for these participants only (on the synthetic set its fits cost "
+                             "several times all other encoders' together; default: every participant)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     parser.add_argument("--report-only", action="store_true",
                         help="fit nothing: write results.json, report.md and the plots from the tasks "
