@@ -101,7 +101,7 @@ def test_seds_can_be_limited_to_some_participants(tmp_path):
     rows = {r["model"]: r for r in results["reconstruction"]}
     assert rows["seds"]["n"] == sum(d.participant == "p02" for d in demos) < rows["dmp"]["n"] == len(demos)
     assert sorted(p.name.split("-")[3] for p in (out / "tasks").glob("*seds*")) == ["p02"]
-    assert "seds reconstruction: p02" in (out / "report.md").read_text()
+    assert "seds, seds*: reconstruction (p02)" in (out / "report.md").read_text()
     assert main(["evaluate", str(bag), "--out", str(out), "--models", "seds", "--seds-participants", "p09"]) == 2
 
 

@@ -110,11 +110,20 @@ def render_markdown(results: dict[str, Any]) -> str:
         lines += [f"Partial: {tasks['finished']} of the run's {tasks['planned']} tasks are finished "
                   "(the coverage below says which).", ""]
     everyone = set(dataset["participants"])
-    partial = [f"{model} {scenario}: {', '.join(found)}"
-               for model, by_scenario in results.get("coverage", {}).items()
-               for scenario, found in by_scenario.items() if set(found) != everyone]
+    # "seds, seds*: reconstruction, interpolation (p01, p02); many (p01)": models with the same
+    # coverage together, and within a model the scenarios that cover the same participants.
+    partial: dict[str, list[str]] = defaultdict(list)
+    for model, by_scenario in results.get("coverage", {}).items():
+        groups: dict[tuple[str, ...], list[str]] = defaultdict(list)
+        for scenario, found in by_scenario.items():
+            if set(found) != everyone:
+                groups[tuple(found)].append(scenario)
+        if groups:
+            text = "; ".join(f"{', '.join(scenarios)} ({', '.join(found)})" for found, scenarios in groups.items())
+            partial[text].append(model)
     if partial:
-        lines += ["Models run on some participants only (their figures cover those): " + "; ".join(partial) + ".", ""]
+        lines += ["Models run on some participants only (their figures cover those): "
+                  + "; ".join(f"{', '.join(models)}: {text}" for text, models in partial.items()) + ".", ""]
 
     def error_cell(row):
         if row is None or row["median_rmse_m"] is None:
