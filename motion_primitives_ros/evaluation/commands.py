@@ -91,8 +91,9 @@ def run(args: argparse.Namespace) -> int:
     kernels = args.kernels or (QUICK_KERNELS if args.quick else tuple(range(3, 12)))
     specs = default_specs(kernels, variants=args.variants)
     if args.quick:
-        # SEDS fits that fail the paper's test restart (seconds each, most at K = 3, and
-        # always on few-demo sets): a quick run only reconstructs with it, at its largest K.
+        # SEDS costs several times all other encoders together (restarts of fits that fail
+        # the paper's test, most at K = 3; ~1 s per many-demo fit): a quick run only
+        # reconstructs with it, at its largest K.
         specs = [dataclasses.replace(s, scenarios=("reconstruction",), kernels=s.kernels[-1:])
                  if s.encoder == "seds" else s for s in specs]
     if args.seds_participants:
