@@ -10,6 +10,7 @@ import pytest
 from scipy import optimize
 
 from motion_primitives_ros import Trajectory, make_encoder, model_from_dict
+from motion_primitives_ros.encoders import seds
 from motion_primitives_ros.encoders.base import EncoderError
 from motion_primitives_ros.encoders.seds import (
     GOAL_TOLERANCE_M,
@@ -300,6 +301,20 @@ def test_adaptive_integration_handles_a_stiff_model():
     for _ in range(100):
         euler = euler + 0.01 * stiff.velocities(euler[None])[0]
     assert abs(euler[0]) > 1e10
+
+
+def test_integration_gives_up_after_its_evaluation_budget(fitted, monkeypatch):
+    """A runaway integration (the state sliding along a gating switch from a start far away
+    took minutes) ends in an EncoderError, in both the timed and the relaxed-time run."""
+    model = fitted[5][0]
+    start, goal = model.demos.starts[0], model.demos.goals[0]
+    assert model.generate(start, goal).num_samples >= 2  # the default budget is ample
+    monkeypatch.setattr(seds, "INTEGRATION_MAX_EVALUATIONS", 30)
+    with pytest.raises(EncoderError, match=r"^integration: LSODA gave up after 30 evaluations of the field "
+                                           r"from 0\.\d+ m off the goal"):
+        model.generate(start, goal)
+    with pytest.raises(EncoderError, match=r"^integration: LSODA gave up after 30 evaluations"):
+        model.relaxed_run(start, goal)
 
 
 def test_jacobian_matches_finite_differences(fitted):

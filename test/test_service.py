@@ -259,6 +259,20 @@ def test_every_bad_generalize_names_the_field(service):
     assert service.generalize(GeneralizeRequest(**good)).success
 
 
+def test_a_runaway_seds_integration_is_an_answer_and_the_service_keeps_serving(service, monkeypatch):
+    from motion_primitives_ros.encoders import seds
+
+    start, goal = demo_ends(service, "pot_seds")
+    request = GeneralizeRequest(model_id="pot_seds", start=Pose(tuple(start)), goal=Pose(tuple(goal)))
+    with monkeypatch.context() as patch:
+        patch.setattr(seds, "INTEGRATION_MAX_EVALUATIONS", 5)
+        answer = service.generalize(request)
+    assert not answer.success and answer.trajectory is None
+    assert answer.message.startswith("model_id: 'pot_seds' cannot generate this (integration: LSODA gave up "
+                                     "after 5 evaluations of the field"), answer.message
+    assert service.generalize(request).success
+
+
 def test_bad_delete(service):
     assert service.delete("nope").message.startswith("model_id: 'nope' is unknown")
     assert service.delete("../../etc/passwd").message.startswith("model_id: '../../etc/passwd' is not a valid model id")

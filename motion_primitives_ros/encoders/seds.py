@@ -121,6 +121,11 @@ FAILED_INTEGRATION_ERROR_M = 1e9
 #: Integration tolerances: relative, and absolute in metres (far below the 5 mm tests).
 INTEGRATION_RTOL = 1e-5
 INTEGRATION_ATOL_M = 1e-8
+#: Evaluations of f after which an integration gives up. From a start 10–100 km away the
+#: gating switches abruptly between components and the state slides along the switch,
+#: where LSODA took minutes (the service's fuzz test hung); every start within 1 km of the
+#: goal, and every demonstration's start, takes at most ~350 (a fitted K = 5 model).
+INTEGRATION_MAX_EVALUATIONS = 20_000
 #: Relative decrease of J below which the dynamics step stops (J is ~1e-3 at a good fit).
 DYNAMICS_FTOL = 1e-8
 #: The reproduction objective's Euler integration counts as diverged beyond this many
@@ -457,6 +462,10 @@ def fit_dynamics(h: np.ndarray, positions: np.ndarray, velocities: np.ndarray, m
 
 
 # ---------------------------------------------------------------------- the vector field
+class _BudgetExceeded(Exception):
+    """Raised inside solve_ivp's right-hand side to stop a runaway integration."""
+
+
 @dataclass(frozen=True, eq=False)
 class SEDSDynamics:
     """f(x) = Σ_k h_k(x) A_k x in the goal frame (metres, seconds)."""
@@ -510,12 +519,36 @@ class SEDSDynamics:
 
     def integrate(self, x0: np.ndarray, t: np.ndarray, method: str = "LSODA") -> np.ndarray:
         """Positions (len(t), D) at times t (t[0] is the time of x0), adaptive steps."""
-        options = {"jac": self.jacobian} if method in ("LSODA", "Radau", "BDF") else {}
-        solution = integrate.solve_ivp(self._rhs, (float(t[0]), float(t[-1])), np.asarray(x0, float),
-                                       method=method, t_eval=t, rtol=INTEGRATION_RTOL, atol=INTEGRATION_ATOL_M, **options)
-        if solution.status < 0 or solution.y.shape[1] != t.size:
+        solution = self._solve(np.asarray(x0, float), (float(t[0]), float(t[-1])), method, t_eval=t)
+        if solution.y.shape[1] != t.size:
             raise EncoderError(f"integration: {method} failed ({solution.message})")
         return solution.y.T
+
+    def _solve(self, x0: np.ndarray, span: tuple[float, float], method: str, **options: Any) -> Any:
+        """``solve_ivp`` of f from x0 over span, within ``INTEGRATION_MAX_EVALUATIONS``."""
+        evaluations = 0
+
+        def rhs(t: float, x: np.ndarray) -> np.ndarray:
+            nonlocal evaluations
+            evaluations += 1
+            if evaluations > INTEGRATION_MAX_EVALUATIONS:
+                raise _BudgetExceeded
+            return self._rhs(t, x)
+
+        if method in ("LSODA", "Radau", "BDF"):
+            options["jac"] = self.jacobian
+        try:
+            solution = integrate.solve_ivp(rhs, span, x0, method=method, rtol=INTEGRATION_RTOL,
+                                           atol=INTEGRATION_ATOL_M, **options)
+        except _BudgetExceeded:
+            raise EncoderError(
+                f"integration: {method} gave up after {INTEGRATION_MAX_EVALUATIONS} evaluations of the field "
+                f"from {float(np.linalg.norm(x0)):.3g} m off the goal (the state slides along a switch of the "
+                f"gating; starts far outside the demonstrations do that)"
+            ) from None
+        if solution.status < 0:
+            raise EncoderError(f"integration: {method} failed ({solution.message})")
+        return solution
 
     def integrate_until(self, x0: np.ndarray, radius: float, cap: float, period: float,
                         method: str = "LSODA") -> tuple[np.ndarray, np.ndarray, bool]:
@@ -529,11 +562,7 @@ class SEDSDynamics:
             return float(x @ x - radius**2)
 
         inside.terminal, inside.direction = True, -1.0
-        options = {"jac": self.jacobian} if method in ("LSODA", "Radau", "BDF") else {}
-        solution = integrate.solve_ivp(self._rhs, (0.0, cap), x0, method=method, events=inside,
-                                       dense_output=True, rtol=INTEGRATION_RTOL, atol=INTEGRATION_ATOL_M, **options)
-        if solution.status < 0:
-            raise EncoderError(f"integration: {method} failed ({solution.message})")
+        solution = self._solve(x0, (0.0, cap), method, events=inside, dense_output=True)
         reached = solution.status == 1
         end = float(solution.t_events[0][0]) if reached else cap
         count = int(np.ceil(end / period - 1e-9)) + 1
