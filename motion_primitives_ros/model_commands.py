@@ -21,7 +21,8 @@ import numpy as np
 
 from .cli import CommandError
 from .encoders import ENCODERS
-from .model_store import ModelStoreError, StoredModel, check_model_id, write_atomically
+from .files import write_atomically
+from .model_store import ModelStoreError, StoredModel, check_model_id
 from .service import (
     GeneralizeRequest, LearnRequest, ModelInfo, RequestError, ServiceSettings, generate, learn_model,
 )
@@ -64,6 +65,13 @@ def _numbers(name: str, text: str) -> list[float]:
         raise CommandError(f"--{name}: {text!r} is not a comma-separated list of numbers") from None
 
 
+def _write_out(path: Path, text: str) -> None:
+    try:
+        write_atomically(path, text)
+    except OSError as exc:
+        raise CommandError(f"--out: cannot write {path} ({exc.strerror})") from None
+
+
 def run_learn(args: argparse.Namespace) -> int:
     out = Path(args.out)
     model_id = args.model_id or out.stem
@@ -83,7 +91,7 @@ def run_learn(args: argparse.Namespace) -> int:
         raise CommandError(str(exc)) from None
     if not out.parent.is_dir():
         raise CommandError(f"--out: folder {out.parent} does not exist")
-    write_atomically(out, json.dumps(stored.to_document(), allow_nan=False))
+    _write_out(out, json.dumps(stored.to_document(), allow_nan=False))
     info = ModelInfo.of(stored)
     print(f"{out}: {info.encoder} K={info.num_kernels}, {info.num_demonstrations} demonstrations, "
           f"{info.num_parameters} parameters, training RMSE {info.training_rmse:.4g}, "
@@ -125,13 +133,13 @@ def run_generate(args: argparse.Namespace) -> int:
             "orientations": None if result.orientations is None else result.orientations.tolist(),
             "covariances": None if result.covariances is None else result.covariances.tolist(),
         }
-        write_atomically(Path(args.out), json.dumps(document))
+        _write_out(Path(args.out), json.dumps(document))
         return 0
     table = np.column_stack([result.t, result.positions])
     lines = [",".join(["t"] + names)] + [",".join(repr(float(v)) for v in row) for row in table]
     text = "\n".join(lines) + "\n"
     if args.out:
-        write_atomically(Path(args.out), text)
+        _write_out(Path(args.out), text)
     else:
         sys.stdout.write(text)
     return 0

@@ -19,22 +19,20 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
-import tempfile
 import threading
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
 from .encoders import EncoderError, Model, model_from_dict
+from .files import TEMP_PREFIX, sync_folder, write_atomically
 
 STORE_FORMAT = "motion_primitives_ros.stored_model"
 STORE_FORMAT_VERSION = 1
 MODEL_ID_PATTERN = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]{0,63}")
 MODEL_ID_RULE = "1 to 64 letters, digits, '_', '-' or '.', not starting with '.'"
 _SUFFIX = ".json"
-_TEMP_PREFIX = ".tmp-"
 
 
 class ModelStoreError(ValueError):
@@ -182,7 +180,7 @@ class ModelStore:
         models: dict[str, StoredModel] = {}
         problems: list[LoadProblem] = []
         with self._lock:
-            for leftover in self.folder.glob(f"{_TEMP_PREFIX}*"):
+            for leftover in self.folder.glob(f"{TEMP_PREFIX}*"):
                 try:
                     leftover.unlink()
                 except OSError:
@@ -239,7 +237,10 @@ class ModelStore:
         target = self.path_of(stored.model_id)
         text = json.dumps(stored.to_document(), allow_nan=False, separators=(",", ":"))
         with self._lock:
-            write_atomically(target, text)
+            try:
+                write_atomically(target, text)
+            except OSError as exc:
+                raise ModelStoreError(f"model_dir: cannot write {target} ({exc.strerror})") from None
             self._models[stored.model_id] = stored
         return target
 
@@ -251,41 +252,4 @@ class ModelStore:
             except OSError as exc:
                 raise ModelStoreError(f"model_id: cannot remove the file of {stored.model_id!r} ({exc.strerror})") from None
             self._models.pop(stored.model_id, None)
-            _sync_folder(self.folder)
-
-
-def write_atomically(target: Path, text: str) -> None:
-    """Write ``text`` to ``target`` so that a crash leaves the old file or the new one, whole."""
-    try:
-        descriptor, temporary = tempfile.mkstemp(prefix=_TEMP_PREFIX, suffix=".part", dir=target.parent)
-    except OSError as exc:
-        raise ModelStoreError(f"model_dir: cannot write {target} ({exc.strerror})") from None
-    try:
-        with os.fdopen(descriptor, "w", encoding="utf-8") as handle:
-            handle.write(text)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(temporary, target)
-    except BaseException as exc:
-        try:
-            os.unlink(temporary)
-        except OSError:
-            pass
-        if isinstance(exc, OSError):
-            raise ModelStoreError(f"model_dir: cannot write {target} ({exc.strerror})") from None
-        raise
-    _sync_folder(target.parent)
-
-
-def _sync_folder(folder: Path) -> None:
-    """Make a rename durable (POSIX); a no-op where folders cannot be opened (Windows)."""
-    try:
-        descriptor = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(descriptor)
-    except OSError:
-        pass
-    finally:
-        os.close(descriptor)
+            sync_folder(self.folder)

@@ -15,8 +15,9 @@ import pytest
 
 from motion_primitives_ros import make_encoder
 from motion_primitives_ros.model_store import (
-    ModelMetadata, ModelStore, ModelStoreError, StoredModel, check_model_id, write_atomically,
+    ModelMetadata, ModelStore, ModelStoreError, StoredModel, check_model_id,
 )
+from motion_primitives_ros.files import write_atomically
 from motion_primitives_ros.synthetic import human_like_set
 
 
@@ -141,6 +142,21 @@ def test_sigkill_while_saving_leaves_previous_model_loadable(tmp_path):
     assert not any(p.name.startswith(".tmp-") for p in folder.iterdir())
 
 
-def test_write_atomically_reports_unwritable_folder(tmp_path):
-    with pytest.raises(ModelStoreError, match=r"^model_dir: cannot write"):
+def test_saving_into_a_vanished_folder_names_model_dir(tmp_path):
+    store = ModelStore(tmp_path / "models")
+    (tmp_path / "models").rmdir()
+    with pytest.raises(ModelStoreError, match=r"^model_dir: cannot write .*models/.*\.json \(No such file or directory\)"):
+        store.save(stored_model())
+
+
+def test_write_atomically_text_and_bytes_and_no_leftover_on_failure(tmp_path):
+    target = tmp_path / "a.txt"
+    write_atomically(target, "größe\n")
+    assert target.read_bytes() == "größe\n".encode("utf-8")
+    write_atomically(target, b"\x89PNG")
+    assert target.read_bytes() == b"\x89PNG"
+    with pytest.raises(TypeError):
+        write_atomically(target, 42)  # type: ignore[arg-type]
+    assert target.read_bytes() == b"\x89PNG" and sorted(p.name for p in tmp_path.iterdir()) == ["a.txt"]
+    with pytest.raises(FileNotFoundError):
         write_atomically(tmp_path / "missing" / "x.json", "{}")

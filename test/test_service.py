@@ -420,5 +420,8 @@ def test_cli_learn_then_generate(tmp_path, capsys):
     assert len(generated["covariances"]) == len(generated["t"]) and generated["joint_names"] == ["x", "y", "z"]
     assert cli_main(["generate", str(out), "--start", "0.4,0", "--goal", "0.2,0.3,0.1"]) == 2
     assert "--start: expected 3 values (x, y, z)" in capsys.readouterr().err
+    missing = tmp_path / "missing" / "traj.csv"
+    assert cli_main(["generate", str(out), "--start", "0.4,0,0.02", "--goal", "0.2,0.3,0.1", "--out", str(missing)]) == 2
+    assert f"motion-primitives generate: --out: cannot write {missing} (No such file or directory)" in capsys.readouterr().err
     assert cli_main(["learn", SAMPLE_BAG, "--encoder", "dmp", "-K", "99", "--out", str(tmp_path / "k.json")]) == 2
     assert "num_kernels: 99 is out of range for dmp" in capsys.readouterr().err

@@ -13,6 +13,7 @@ from typing import Sequence
 from ..bags import read_demonstrations
 from ..bags.model import LabeledDemonstration
 from ..encoders import ENCODERS
+from ..files import write_atomically
 from . import protocol
 from .report import render_markdown, summarize_results
 from .runner import (GENERALIZATION, ModelSpec, Task, applicable_scenarios, cases_for, default_specs, run_tasks,
@@ -133,7 +134,7 @@ def evaluate(demos: Sequence[LabeledDemonstration], specs: Sequence[ModelSpec], 
              for k in spec.kernels for participant in participants if spec.covers(participant)]
     planned = len(tasks)
     if report_only:
-        tasks = [task for task in tasks if (out / "tasks" / f"{task.id}.json").exists()]
+        tasks = [task for task in tasks if task.file_in(out / "tasks").exists()]
     records = run_tasks(tasks, demos, out / "tasks", jobs=jobs, loader=loader)
     variance = {}
     for scenario in scenarios:
@@ -147,9 +148,7 @@ def evaluate(demos: Sequence[LabeledDemonstration], specs: Sequence[ModelSpec], 
     results = summarize_results(records, dataset, variance)
     write_json_atomically(out / "results.json", results)
     report = render_markdown(results)
-    temporary = out / ".report.md.tmp"
-    temporary.write_text(report, encoding="utf-8")
-    os.replace(temporary, out / "report.md")
+    write_atomically(out / "report.md", report)
     if plots:
         from .plots import error_plots, example_plot
 

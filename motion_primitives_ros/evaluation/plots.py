@@ -3,6 +3,7 @@ human-variance band, and example trajectories with position and speed profiles."
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -10,6 +11,7 @@ import numpy as np
 
 from ..bags.model import LabeledDemonstration
 from ..encoders import make_encoder
+from ..files import write_atomically
 
 
 def _pyplot():
@@ -19,6 +21,13 @@ def _pyplot():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def _save(figure: Any, path: Path, dpi: int) -> None:
+    """PNG of ``figure`` at ``path``, whole or not at all."""
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=dpi)
+    write_atomically(path, buffer.getvalue())
 
 
 #: One colour per framework, one line style per variant of it (``+exact``, ``*``, ``/…``).
@@ -67,7 +76,7 @@ def error_plots(results: dict[str, Any], out: Path) -> list[Path]:
         axis.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
         figure.tight_layout()
         path = out / f"error_{scenario}.png"
-        figure.savefig(path, dpi=110)
+        _save(figure, path, dpi=110)
         plt.close(figure)
         written.append(path)
     return written
@@ -101,6 +110,6 @@ def example_plot(demo: LabeledDemonstration, models: Sequence[str], kernels: Seq
     axes[1, -1].legend(fontsize=8)
     figure.tight_layout()
     path = out / "example_reconstruction.png"
-    figure.savefig(path, dpi=100)
+    _save(figure, path, dpi=100)
     plt.close(figure)
     return path

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -26,6 +25,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 from ..bags.model import LabeledDemonstration
 from ..encoders import ENCODERS, make_encoder
+from ..files import write_atomically
 from ..metrics import endpoint_error, human_variance, rmse
 from . import protocol
 
@@ -97,6 +97,10 @@ class Task:
         text = json.dumps([fit, self.kernels, self.participant, self.scenario], sort_keys=True)
         digest = hashlib.sha1(text.encode()).hexdigest()[:12]
         return f"{self.scenario}-{self.spec.name.replace('/', '_')}-K{self.kernels}-{self.participant}-{digest}"
+
+    def file_in(self, folder: Path) -> Path:
+        """Where this task's records live in a run's task folder."""
+        return folder / f"{self.id}.json"
 
 
 def cases_for(demos: Sequence[LabeledDemonstration], scenario: str, encoder: str) -> list[protocol.Case]:
@@ -231,10 +235,8 @@ def _run_in_worker(task: Task) -> tuple[Task, list[dict[str, Any]]]:
 
 
 def write_json_atomically(path: Path, data: Any) -> None:
-    """Temp file + rename, so a reader never sees half a file."""
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    temporary.write_text(json.dumps(data, indent=1, allow_nan=False), encoding="utf-8")
-    os.replace(temporary, path)
+    """``data`` as indented JSON, whole or not at all (:func:`..files.write_atomically`)."""
+    write_atomically(path, json.dumps(data, indent=1, allow_nan=False))
 
 
 def run_tasks(tasks: Sequence[Task], demos: Sequence[LabeledDemonstration], task_dir: Path, *,
@@ -244,13 +246,13 @@ def run_tasks(tasks: Sequence[Task], demos: Sequence[LabeledDemonstration], task
     from tqdm import tqdm
 
     task_dir.mkdir(parents=True, exist_ok=True)
-    todo = [task for task in tasks if not (task_dir / f"{task.id}.json").exists()]
+    todo = [task for task in tasks if not task.file_in(task_dir).exists()]
     with tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc="evaluate", unit="task",
               disable=not progress) as bar:
         if jobs <= 1 or loader is None or len(todo) <= 1:
             with single_threaded_blas():
                 for task in todo:
-                    write_json_atomically(task_dir / f"{task.id}.json", run_task(task, demos))
+                    write_json_atomically(task.file_in(task_dir), run_task(task, demos))
                     bar.update()
         else:
             # Longest tasks first keeps both cores busy until the end.
@@ -259,9 +261,9 @@ def run_tasks(tasks: Sequence[Task], demos: Sequence[LabeledDemonstration], task
                 futures = [pool.submit(_run_in_worker, task) for task in todo]
                 for future in as_completed(futures):
                     task, records = future.result()
-                    write_json_atomically(task_dir / f"{task.id}.json", records)
+                    write_json_atomically(task.file_in(task_dir), records)
                     bar.update()
     records: list[dict[str, Any]] = []
     for task in tasks:
-        records += json.loads((task_dir / f"{task.id}.json").read_text(encoding="utf-8"))
+        records += json.loads(task.file_in(task_dir).read_text(encoding="utf-8"))
     return records
