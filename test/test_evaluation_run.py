@@ -105,6 +105,16 @@ def test_seds_can_be_limited_to_some_participants(tmp_path):
     assert main(["evaluate", str(bag), "--out", str(out), "--models", "seds", "--seds-participants", "p09"]) == 2
 
 
+def test_quick_plans_k_3_7_11_and_seds_at_7_without_many_demos(tiny_bag, tmp_path):
+    bag, _ = tiny_bag
+    assert main(["evaluate", str(bag), "--out", str(tmp_path), "--models", "dmp,seds", "--quick",
+                 "--report-only", "--no-plots"]) == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    # dmp: 3 K × 4 scenarios; seds: K = 7 × reconstruction, interpolation, extrapolation
+    assert results["dataset"]["tasks"] == {"planned": 12 + 3, "finished": 0}
+    assert results["dataset"]["participants"] == ["p01"]
+
+
 def test_bad_arguments_are_reported(tiny_bag, tmp_path, capsys):
     bag, _ = tiny_bag
     assert main(["evaluate", str(bag), "--out", str(tmp_path), "--protocol", "everything"]) == 2

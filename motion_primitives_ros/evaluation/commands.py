@@ -20,6 +20,7 @@ from .runner import (GENERALIZATION, ModelSpec, Task, applicable_scenarios, case
                      write_json_atomically)
 
 QUICK_KERNELS = (3, 7, 11)
+QUICK_SEDS_SCENARIOS = ("reconstruction", "interpolation", "extrapolation")
 PROTOCOL_PARTS = {"reconstruction": ("reconstruction",), "few": ("interpolation", "extrapolation", "leave_one_out"),
                   "many": ("many", "leave_one_out")}
 
@@ -62,7 +63,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--participants", type=_csv, default=None, help="comma-separated participant ids")
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
     parser.add_argument("--quick", action="store_true",
-                        help="one participant, K in {3, 7, 11} (SEDS: reconstruction at K = 7 only): a few minutes")
+                        help="one participant, K in {3, 7, 11} (SEDS: K = 7, reconstruction and few demos only): "
+                             "a few minutes")
     parser.add_argument("--variants", action="store_true",
                         help="also the appendix's DMP/OCP generalization variants (end-point, distance)")
     parser.add_argument("--seds-participants", type=_csv, default=None,
@@ -93,9 +95,9 @@ def run(args: argparse.Namespace) -> int:
     specs = default_specs(kernels, variants=args.variants)
     if args.quick:
         # SEDS costs several times all other encoders together (restarts of fits that fail
-        # the paper's test, most at K = 3; ~1 s per many-demo fit): a quick run only
-        # reconstructs with it, at its largest K.
-        specs = [dataclasses.replace(s, scenarios=("reconstruction",), kernels=s.kernels[-1:])
+        # the paper's test, most at K = 3; ~1–2 s per many-demo fit, ~1–5 s per LASA
+        # leave-one-out fit): a quick run takes it at its largest K only, without those two.
+        specs = [dataclasses.replace(s, scenarios=QUICK_SEDS_SCENARIOS, kernels=s.kernels[-1:])
                  if s.encoder == "seds" else s for s in specs]
     if args.seds_participants:
         unknown = [p for p in args.seds_participants if p not in participants]
