@@ -29,7 +29,8 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- rosbags and mcap come from pip: see README, "ROS 2 workspace". -->
+  <!-- rosbags, tqdm and threadpoolctl come from pip (no rosdep keys we could confirm):
+       see README, "Build in a Jazzy workspace". mcap is a test dependency only. -->
 
   <test_depend>ament_cmake_pytest</test_depend>
   <test_depend>python3-pytest</test_depend>
