@@ -63,8 +63,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--participants", type=_csv, default=None, help="comma-separated participant ids")
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
     parser.add_argument("--quick", action="store_true",
-                        help="one participant, K in {3, 7, 11} (SEDS: K = 7, reconstruction and few demos only): "
-                             "a few minutes")
+                        help="one participant, K in {3, 7, 11} (SEDS: K = 7 only, reconstruction, interpolation "
+                             "and extrapolation): a few minutes")
     parser.add_argument("--variants", action="store_true",
                         help="also the appendix's DMP/OCP generalization variants (end-point, distance)")
     parser.add_argument("--seds-participants", type=_csv, default=None,
