@@ -79,6 +79,8 @@ def run_learn(args: argparse.Namespace) -> int:
         check_model_id(model_id, "--model-id")
     except ModelStoreError as exc:
         raise CommandError(f"{exc} (or name --out after a valid id)") from None
+    if not out.parent.is_dir():
+        raise CommandError(f"--out: folder {out.parent} does not exist")
     settings = ServiceSettings(model_dir=Path(tempfile.gettempdir()), allowed_bag_dirs=None)
     request = LearnRequest(
         bag_path=args.bag, topics=_split(args.topics), encoder=args.encoder, num_kernels=args.num_kernels,
@@ -89,8 +91,6 @@ def run_learn(args: argparse.Namespace) -> int:
         stored = learn_model(request, settings)
     except RequestError as exc:
         raise CommandError(str(exc)) from None
-    if not out.parent.is_dir():
-        raise CommandError(f"--out: folder {out.parent} does not exist")
     _write_out(out, json.dumps(stored.to_document(), allow_nan=False))
     info = ModelInfo.of(stored)
     print(f"{out}: {info.encoder} K={info.num_kernels}, {info.num_demonstrations} demonstrations, "
