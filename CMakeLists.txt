@@ -19,9 +19,11 @@ rosidl_generate_interfaces(${PROJECT_NAME}
 
 # rosidl_generator_py already installs a Python package of this name (msg/, srv/ and an
 # empty __init__.py), so ament_python_install_package() would fail with "installed
-# before". Merge the hand-written modules into it instead (DESIGN §7.1).
+# before". Merge the hand-written modules into it instead (DESIGN §7.1). The folder is
+# asked for explicitly: PYTHON_INSTALL_DIR is only set as a side effect of the generator.
+ament_get_python_install_dir(python_install_dir)
 install(DIRECTORY motion_primitives_ros/
-  DESTINATION ${PYTHON_INSTALL_DIR}/motion_primitives_ros
+  DESTINATION ${python_install_dir}/motion_primitives_ros
   PATTERN "__pycache__" EXCLUDE)
 
 install(PROGRAMS scripts/motion-primitives scripts/motion_primitives_node
@@ -38,4 +40,5 @@ if(BUILD_TESTING)
   ament_add_pytest_test(test_conversions test/test_conversions.py TIMEOUT 120)
 endif()
 
+ament_export_dependencies(rosidl_default_runtime)
 ament_package()

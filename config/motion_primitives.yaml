@@ -1,7 +1,10 @@
 # Default parameters of the motion_primitives node (DESIGN §7.2); every one is read-only
 # after start. Use:  ros2 run motion_primitives_ros motion_primitives_node --ros-args
 #   --params-file $(ros2 pkg prefix motion_primitives_ros)/share/motion_primitives_ros/config/motion_primitives.yaml
-motion_primitives:
+# The key /** matches the node under any namespace and name (a bare `motion_primitives:`
+# would only match /motion_primitives). Parameters are statically typed: floats need a
+# decimal point (max_rate: 500.0, or -p max_rate:=500.0), else the node exits with status 2.
+/**:
   ros__parameters:
     # folder of the learned models, one <model_id>.json each; reloaded on start
     model_dir: "~/.ros/motion_primitives/models"

@@ -22,7 +22,8 @@ A thin shell: parameters → :class:`ServiceSettings`, service requests →
   about to run (ros2/rclpy#1485, #1355), so other callbacks only change the stream state
   (under a lock) and ``reset()`` the timer.
 - Ctrl-C (KeyboardInterrupt), SIGTERM or ``rclpy.shutdown()`` (ExternalShutdownException)
-  end ``main`` cleanly with status 0; bad parameters end it with status 2.
+  end ``main`` cleanly with status 0; bad parameters end it with status 2. A fit cannot be
+  interrupted: with a learn running, the process exits once it ends (and says so).
 """
 
 from __future__ import annotations
@@ -104,6 +105,7 @@ class MotionPrimitivesNode(Node):
             f"{[str(p) for p in self.service.settings.bag_roots() or []]}")
 
         self._learn_group = MutuallyExclusiveCallbackGroup()
+        self._learning = threading.Event()
         self._query_group = ReentrantCallbackGroup()
         self._stream_group = MutuallyExclusiveCallbackGroup()
         self.path_publisher = self.create_publisher(PathMessage, "~/path", LATCHED_QOS)
@@ -187,7 +189,16 @@ class MotionPrimitivesNode(Node):
             self._log_outcome(answer.success, f"learn: {answer.message}")
             return cv.fill_learn_response(response, self.factory, answer)
 
-        return self._answer("learn", response, fill)
+        self._learning.set()
+        try:
+            return self._answer("learn", response, fill)
+        finally:
+            self._learning.clear()
+
+    @property
+    def learning(self) -> bool:
+        """Whether a learn request is being served (one at a time: its own callback group)."""
+        return self._learning.is_set()
 
     def _on_generalize(self, request: Any, response: Any) -> Any:
         with self._stream_lock:  # a later request cancels a running stream, at once
@@ -228,11 +239,13 @@ class MotionPrimitivesNode(Node):
 
     # ------------------------------------------------------------------ setpoint stream
     def _ensure_setpoint_publisher(self, *, cartesian: bool) -> None:
-        """The ``~/setpoint`` publisher of the kind's type (one topic has one type at a time)."""
+        """The ``~/setpoint`` publisher of the kind's type. The old one goes first: one DDS
+        participant cannot hold a topic under two types (Fast DDS refuses the second)."""
         if self._setpoint_cartesian is cartesian:
             return
         if self._setpoint_publisher is not None:
-            self.destroy_publisher(self._setpoint_publisher)
+            old, self._setpoint_publisher, self._setpoint_cartesian = self._setpoint_publisher, None, None
+            self.destroy_publisher(old)  # should creating the new one fail, the next stream retries
         kind = PoseStamped if cartesian else JointTrajectory
         self._setpoint_publisher = self.create_publisher(kind, "~/setpoint", SETPOINT_QOS)
         self._setpoint_cartesian = cartesian
@@ -253,9 +266,13 @@ class MotionPrimitivesNode(Node):
 
     def _on_stream_tick(self) -> None:
         with self._stream_lock:
-            stream = self._stream
-            if stream is not None and stream.due(self.get_clock().now().nanoseconds):
-                self._publish_next_setpoint_locked()
+            try:
+                stream = self._stream
+                if stream is not None and stream.due(self.get_clock().now().nanoseconds):
+                    self._publish_next_setpoint_locked()
+            except Exception as exc:  # noqa: BLE001 — the executor would re-raise it out of spin
+                self._stream = None
+                self.get_logger().error(f"setpoint stream stopped: {type(exc).__name__}: {exc}; please report it")
             if self._stream is None:
                 self._stream_timer.cancel()  # from its own callback only (see the module doc)
 
@@ -307,6 +324,8 @@ def main(args: Sequence[str] | None = None) -> int:
         print(f"{NODE_NAME}: {exc}", file=sys.stderr)
         return 2
     finally:
+        if node is not None and node.learning:  # shutdown() below waits for the executor's threads
+            print(f"{NODE_NAME}: shutting down once the running fit ends", file=sys.stderr)
         if executor is not None:
             executor.shutdown()
         if node is not None:

@@ -40,7 +40,7 @@ from rclpy.signals import uninstall_signal_handlers  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from motion_primitives_ros import node as node_module  # noqa: E402
-from motion_primitives_ros.resources import bags_dir  # noqa: E402
+from motion_primitives_ros.resources import bags_dir, config_dir  # noqa: E402
 
 SAMPLE_BAG = str(bags_dir() / "sample_synth.mcap")
 TIMEOUT = 30.0
@@ -76,12 +76,26 @@ class Client:
             self.node = rclpy.create_node(name, context=self.context)
             self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
             self.executor.add_node(self.node)
-            self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-            self.thread.start()
+            self.start_spinning()
         except BaseException:
             self.close()
             raise
         self.clients = {}
+
+    def start_spinning(self) -> None:
+        """spin_once in a loop rather than spin(): close() stops the loop, and only then shuts the
+        executor down (shutdown() from another thread races a running spin: ros2/rclpy#968, #1724)."""
+        self.stop = threading.Event()
+
+        def spin() -> None:
+            while not self.stop.is_set() and self.context.ok():
+                self.executor.spin_once(timeout_sec=0.05)
+
+        self.thread = threading.Thread(target=spin, daemon=True)
+        self.thread.start()
+
+    def own_nodes(self) -> list:
+        return [self.node]
 
     def call(self, srv_type, name: str, request, timeout: float = TIMEOUT):
         future = self.call_async(srv_type, name, request)
@@ -102,13 +116,16 @@ class Client:
         return received
 
     def close(self) -> None:
+        if self.thread is not None:
+            self.stop.set()
+            self.thread.join(timeout=10)
+            assert not self.thread.is_alive(), "the executor's spin loop did not stop"
         if self.executor is not None:
             self.executor.shutdown()
-        if self.node is not None:
-            self.node.destroy_node()
+        for node in self.own_nodes():
+            if node is not None:
+                node.destroy_node()
         rclpy.try_shutdown(context=self.context)
-        if self.thread is not None:
-            self.thread.join(timeout=10)
 
 
 class Harness(Client):
@@ -131,8 +148,7 @@ class Harness(Client):
             self.executor = MultiThreadedExecutor(num_threads=node_module.EXECUTOR_THREADS + 2, context=self.context)
             self.executor.add_node(self.node)
             self.executor.add_node(self.client_node)
-            self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-            self.thread.start()
+            self.start_spinning()
         except BaseException:
             self.close()
             raise
@@ -151,15 +167,8 @@ class Harness(Client):
         assert client.wait_for_service(timeout_sec=TIMEOUT), f"{self.server}/{name} not available"
         return client.call_async(request)
 
-    def close(self) -> None:
-        if self.executor is not None:
-            self.executor.shutdown()
-        for node in (self.node, self.client_node):
-            if node is not None:
-                node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-        if self.thread is not None:
-            self.thread.join(timeout=10)
+    def own_nodes(self) -> list:
+        return [self.node, self.client_node]
 
 
 @pytest.fixture
@@ -203,6 +212,30 @@ def test_parameters_are_declared_read_only_with_descriptions_and_ranges(harness)
     assert node.get_parameter("hyperparameters.seds").type_ == Parameter.Type.STRING
     result = node.set_parameters([Parameter("max_rate", Parameter.Type.DOUBLE, 5.0)])[0]
     assert not result.successful and "read-only" in result.reason
+
+
+def test_the_packaged_parameter_file_reaches_a_namespaced_node(tmp_path):
+    """config/motion_primitives.yaml is keyed /**: a node under a namespace gets its values (a bare
+    motion_primitives: key would silently leave it the defaults, read-only for good)."""
+    text = (config_dir() / "motion_primitives.yaml").read_text(encoding="utf-8")
+    changed = text.replace("default_num_kernels: 11", "default_num_kernels: 7").replace(
+        'model_dir: "~/.ros/motion_primitives/models"', f'model_dir: "{tmp_path / "models"}"')
+    assert changed.count("default_num_kernels: 7") == 1 and str(tmp_path) in changed
+    params = tmp_path / "params.yaml"
+    params.write_text(changed, encoding="utf-8")
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = node_module.MotionPrimitivesNode(context=context, namespace=unique_namespace(),
+                                                cli_args=["--ros-args", "--params-file", str(params)])
+        try:
+            assert node.get_parameter("default_num_kernels").value == 7
+            assert node.get_parameter("max_rate").value == 1000.0
+            assert node.service.settings.model_dir == tmp_path / "models"
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
 
 
 def test_learn_generalize_list_delete_and_latched_topics(harness):
@@ -347,9 +380,11 @@ def test_entry_point_serves_and_ends_with_0_on_shutdown(tmp_path):
 
     helper = threading.Thread(target=client_side, daemon=True)
     helper.start()
-    status = node_module.main(["motion_primitives_node", "--ros-args", "-r", f"__ns:={namespace}",
-                               "-p", f"model_dir:={tmp_path / 'models'}"])
-    uninstall_signal_handlers()  # what rclpy.init(args=...) in main() installed for the default context
+    try:
+        status = node_module.main(["motion_primitives_node", "--ros-args", "-r", f"__ns:={namespace}",
+                                   "-p", f"model_dir:={tmp_path / 'models'}"])
+    finally:
+        uninstall_signal_handlers()  # what rclpy.init(args=...) in main() installed for the default context
     helper.join(timeout=TIMEOUT)
     assert not helper.is_alive()
     assert "error" not in outcome, outcome.get("error")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -9,12 +10,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from hypothesis import HealthCheck, event, given, settings, strategies as st
 
 from motion_primitives_ros.bags import LabeledDemonstration, write_dataset
 from motion_primitives_ros.cli import main as cli_main
 from motion_primitives_ros.encoders import ENCODERS
-from motion_primitives_ros.resources import bags_dir
+from motion_primitives_ros.resources import bags_dir, config_dir
 from motion_primitives_ros.service import (
     GeneralizeRequest, LearnRequest, MotionPrimitivesService, Pose, ServiceSettings, parse_parameters_yaml,
     slerp_orientations,
@@ -427,3 +429,20 @@ def test_cli_learn_then_generate(tmp_path, capsys):
     assert "num_kernels: 99 is out of range for dmp" in capsys.readouterr().err
     assert cli_main(["learn", SAMPLE_BAG, "--encoder", "dmp", "-K", "5", "--out", str(tmp_path / "no" / "k.json")]) == 2
     assert f"--out: folder {tmp_path / 'no'} does not exist" in capsys.readouterr().err
+
+
+def test_packaged_parameter_file_gives_every_setting_its_default_with_the_right_type():
+    """config/motion_primitives.yaml, keyed /** so that a namespaced node gets it too, sets every
+    ServiceSettings field to its default, floats written as floats (rclpy's static typing rejects
+    500 for a float parameter and the node would exit with status 2)."""
+    document = yaml.safe_load((config_dir() / "motion_primitives.yaml").read_text(encoding="utf-8"))
+    assert list(document) == ["/**"]
+    values = document["/**"]["ros__parameters"]
+    fields = {f.name: f for f in dataclasses.fields(ServiceSettings)}
+    assert set(values) == set(fields)
+    assert isinstance(values["model_dir"], str) and values["model_dir"]
+    assert [d for d in values["allowed_bag_dirs"] if d] == list(fields["allowed_bag_dirs"].default)
+    assert values["hyperparameters"] == {name: "" for name in ENCODERS}
+    for name in set(fields) - {"model_dir", "allowed_bag_dirs", "hyperparameters"}:
+        default = fields[name].default
+        assert values[name] == default and type(values[name]) is type(default), name
