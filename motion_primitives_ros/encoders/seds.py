@@ -88,6 +88,7 @@ B_k with D(D + 1)/2 and S_k with D(D − 1)/2 entries).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, ClassVar, Mapping, Sequence
 
 import numpy as np
@@ -181,11 +182,11 @@ class ParameterLayout:
     num_kernels: int
     dim: int
 
-    @property
+    @cached_property  # every objective evaluation unpacks: computed once per layout
     def lower(self) -> tuple[np.ndarray, np.ndarray]:
         return np.tril_indices(self.dim)
 
-    @property
+    @cached_property
     def strict(self) -> tuple[np.ndarray, np.ndarray]:
         return np.tril_indices(self.dim, -1)
 
@@ -271,17 +272,22 @@ def _gating(logits: np.ndarray, means: np.ndarray, cholesky: np.ndarray, positio
     return weights / weights.sum(axis=0, keepdims=True), whitened, inverse
 
 
-def _field_vjp(vector: np.ndarray, layout: ParameterLayout, positions: np.ndarray,
-               cotangent: np.ndarray, margin: float,
-               matrices: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """f at positions (N, D) and ∂/∂vector of Σ_n cotangent_n · f(x_n) (module doc, with
-    the cotangent in place of c r_n)."""
+def _field_forward(vector: np.ndarray, layout: ParameterLayout, positions: np.ndarray, margin: float,
+                   matrices: np.ndarray | None = None) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+    """f at positions (N, D), and what :func:`_field_pullback` needs of its evaluation."""
     logits, means, cholesky, lower, skew = layout.unpack(vector)
     h, z, inverse = _gating(logits, means, cholesky, positions)
     if matrices is None:
         matrices = stable_matrices(lower, skew, margin)
     predictions = positions @ np.swapaxes(matrices, 1, 2)  # y_kn = A_k x_n (K, N, D)
     field = np.matmul(h.T[:, None, :], predictions.transpose(1, 0, 2))[:, 0]  # Σ_k h_kn y_kn
+    return field, (positions, cholesky, lower, h, z, inverse, predictions, field)
+
+
+def _field_pullback(layout: ParameterLayout, evaluation: tuple[np.ndarray, ...], cotangent: np.ndarray) -> np.ndarray:
+    """∂/∂vector of Σ_n cotangent_n · f(x_n) at a :func:`_field_forward` evaluation (module doc,
+    with the cotangent in place of c r_n)."""
+    positions, cholesky, lower, h, z, inverse, predictions, field = evaluation
     g = h * np.add.reduce((predictions - field) * cotangent, axis=-1)
     g_sum = g.sum(axis=1)
     grad_matrices = np.swapaxes(h[:, :, None] * cotangent, 1, 2) @ positions  # Σ_n h_kn c_n x_nᵀ
@@ -293,18 +299,17 @@ def _field_vjp(vector: np.ndarray, layout: ParameterLayout, positions: np.ndarra
     grad_cholesky[:, diagonal, diagonal] *= cholesky[:, diagonal, diagonal]
     grad_lower = -(grad_matrices + np.swapaxes(grad_matrices, 1, 2)) @ lower
     grad_skew = grad_matrices - np.swapaxes(grad_matrices, 1, 2)
-    return field, layout.pack_gradient(g_sum, grad_means, grad_cholesky, grad_lower, grad_skew)
+    return layout.pack_gradient(g_sum, grad_means, grad_cholesky, grad_lower, grad_skew)
 
 
 def mse_objective(vector: np.ndarray, layout: ParameterLayout, positions: np.ndarray,
                   velocities: np.ndarray, margin: float) -> tuple[float, np.ndarray]:
-    """J and ∂J/∂vector (module doc) for positions and velocities (N, D)."""
+    """J and ∂J/∂vector (module doc) for positions and velocities (N, D): one evaluation of f
+    serves both."""
     scale = 1.0 / np.sum(velocities**2)
-    logits, means, cholesky, lower, skew = layout.unpack(vector)
-    h = _gating(logits, means, cholesky, positions)[0]
-    field = np.einsum("kn,kde,ne->nd", h, stable_matrices(lower, skew, margin), positions)
+    field, evaluation = _field_forward(vector, layout, positions, margin)
     residual = field - velocities
-    return 0.5 * scale * float(np.sum(residual**2)), _field_vjp(vector, layout, positions, scale * residual, margin)[1]
+    return 0.5 * scale * float(np.sum(residual**2)), _field_pullback(layout, evaluation, scale * residual)
 
 
 @dataclass(frozen=True)
@@ -411,8 +416,8 @@ def reproduction_objective(vector: np.ndarray, layout: ParameterLayout, data: Re
         # λ after step (n, i) is μ_n partial[substeps − 1 − i]; ∂P/∂θ takes δ λ as cotangent.
         within = (tops[None] @ partial[substeps - 1 :: -1])[..., 0, :]  # (substeps, N − 1, M, D)
         cotangents = step * np.moveaxis(within, 0, 1)
-        gradient = _field_vjp(vector, layout, states[:-1].reshape(-1, dim), cotangents.reshape(-1, dim),
-                              margin, matrices)[1]
+        evaluation = _field_forward(vector, layout, states[:-1].reshape(-1, dim), margin, matrices)[1]
+        gradient = _field_pullback(layout, evaluation, cotangents.reshape(-1, dim))
     if not np.isfinite(gradient).all():
         return DIVERGED_OBJECTIVE, np.zeros_like(vector)
     return value, gradient
