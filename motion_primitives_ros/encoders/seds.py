@@ -90,7 +90,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, ClassVar, Mapping, Sequence
+from typing import Any, ClassVar, Mapping, NamedTuple, Sequence
 
 import numpy as np
 from scipy import integrate, optimize, signal
@@ -273,8 +273,21 @@ def _gating(logits: np.ndarray, means: np.ndarray, cholesky: np.ndarray, positio
     return weights / weights.sum(axis=0, keepdims=True), whitened, inverse
 
 
+class _FieldEvaluation(NamedTuple):
+    """What the gradient of f needs from one evaluation at positions (N, D)."""
+
+    positions: np.ndarray
+    cholesky: np.ndarray  # L_k (K, D, D)
+    lower: np.ndarray  # B_k (K, D, D)
+    h: np.ndarray  # responsibilities (K, N)
+    z: np.ndarray  # whitened offsets (K, N, D)
+    inverse: np.ndarray  # L_k⁻¹ (K, D, D)
+    predictions: np.ndarray  # A_k x_n (K, N, D)
+    field: np.ndarray  # f(x_n) (N, D)
+
+
 def _field_forward(vector: np.ndarray, layout: ParameterLayout, positions: np.ndarray, margin: float,
-                   matrices: np.ndarray | None = None) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+                   matrices: np.ndarray | None = None) -> tuple[np.ndarray, _FieldEvaluation]:
     """f at positions (N, D), and what :func:`_field_pullback` needs of its evaluation."""
     logits, means, cholesky, lower, skew = layout.unpack(vector)
     h, z, inverse = _gating(logits, means, cholesky, positions)
@@ -282,10 +295,10 @@ def _field_forward(vector: np.ndarray, layout: ParameterLayout, positions: np.nd
         matrices = stable_matrices(lower, skew, margin)
     predictions = positions @ np.swapaxes(matrices, 1, 2)  # y_kn = A_k x_n (K, N, D)
     field = np.matmul(h.T[:, None, :], predictions.transpose(1, 0, 2))[:, 0]  # Σ_k h_kn y_kn
-    return field, (positions, cholesky, lower, h, z, inverse, predictions, field)
+    return field, _FieldEvaluation(positions, cholesky, lower, h, z, inverse, predictions, field)
 
 
-def _field_pullback(layout: ParameterLayout, evaluation: tuple[np.ndarray, ...], cotangent: np.ndarray) -> np.ndarray:
+def _field_pullback(layout: ParameterLayout, evaluation: _FieldEvaluation, cotangent: np.ndarray) -> np.ndarray:
     """∂/∂vector of Σ_n cotangent_n · f(x_n) at a :func:`_field_forward` evaluation (module doc,
     with the cotangent in place of c r_n)."""
     positions, cholesky, lower, h, z, inverse, predictions, field = evaluation
