@@ -63,6 +63,18 @@ def test_few_demo_cases_for_one_triplet(demos):
     assert ids(demos, to_first.test) == [f"p1_push_1,0_{r}" for r in (1, 2, 3)]
 
 
+def test_a_corner_of_two_triplets_is_extrapolated_to_from_both():
+    # (1,0) ends the column triplet (1,0)-(1,1)-(1,2) and the row triplet (1,0)-(2,0)-(3,0):
+    # two fits with the same target, test movements and training-set size, told apart by key.
+    labels = ("1,0", "1,1", "1,2", "2,0", "3,0")
+    items = [demo("p1", label, r, cell_goal(label)) for label in labels for r in (1, 2)]
+    corner = [c for c in protocol.few_demo_cases(items) if c.scenario == "extrapolation" and c.target == "1,0"]
+    assert sorted(ids(items, c.train) for c in corner) == [
+        sorted(f"p1_push_{t}_{r}" for t in pair for r in (1, 2)) for pair in (("1,1", "1,2"), ("2,0", "3,0"))]
+    assert [ids(items, c.test) for c in corner] == [["p1_push_1,0_1", "p1_push_1,0_2"]] * 2
+    assert corner[0].key != corner[1].key
+
+
 def test_participants_are_never_mixed(demos):
     for case in protocol.few_demo_cases(demos) + protocol.many_demo_cases(demos) + protocol.leave_one_out_cases(demos):
         assert {demos[i].participant for i in case.train + case.test} == {case.participant}

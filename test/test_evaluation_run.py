@@ -9,7 +9,8 @@ from motion_primitives_ros.bags import write_dataset
 from motion_primitives_ros.cli import main
 from motion_primitives_ros.dataset import synth
 from motion_primitives_ros.evaluation import protocol
-from motion_primitives_ros.evaluation.runner import default_specs
+from motion_primitives_ros.evaluation.report import summarize_results
+from motion_primitives_ros.evaluation.runner import Task, default_specs, run_task
 from motion_primitives_ros.metrics import rmse
 from motion_primitives_ros import make_encoder
 
@@ -47,6 +48,8 @@ def test_results_follow_the_contract_and_the_numbers_are_right(tiny_bag, tmp_pat
     assert rows[("dmp", 5)]["n"] == len(demos) and rows[("dmp", 5)]["failed"] == 0
     assert rows[("dmp", 5)]["median_rmse_m"] == pytest.approx(np.median(errors), rel=1e-9)
     assert rows[("dmp", 5)]["num_parameters"] == 15
+    assert rows[("dmp", 5)]["q1_endpoint_error_m"] <= rows[("dmp", 5)]["median_endpoint_error_m"] \
+        <= rows[("dmp", 5)]["q3_endpoint_error_m"]
     general = {(r["scenario"], r["model"]): r for r in results["generalization"]}
     cases = [c for c in protocol.few_demo_cases(demos) if c.scenario == "interpolation"]
     assert general[("interpolation", "ocp")]["n"] == sum(len(c.test) for c in cases) > 0
@@ -122,6 +125,9 @@ def test_bad_arguments_are_reported(tiny_bag, tmp_path, capsys):
     assert main(["evaluate", str(bag), "--out", str(tmp_path), "--models", "dnp"]) == 2
     assert "--models: 'dnp' is unknown" in capsys.readouterr().err
     assert main(["evaluate", str(tmp_path / "missing.mcap"), "--out", str(tmp_path)]) == 2
+    assert main(["evaluate", str(bag), "--out", str(tmp_path), "--models", "seds", "--kernels", "8-11"]) == 2
+    assert "--kernels: SEDS runs at K = 3…7 only (the paper's range, DESIGN §6); [8, 9, 10, 11] has none" \
+        in capsys.readouterr().err
 
 
 def test_every_framework_runs_in_every_scenario_it_supports():
@@ -130,3 +136,45 @@ def test_every_framework_runs_in_every_scenario_it_supports():
     assert specs["seds"].kernels == (3, 4, 5, 6, 7)  # the paper's SEDS range
     assert specs["seds"].scenarios == ("reconstruction", "interpolation", "extrapolation", "many", "leave_one_out")
     assert specs["tbgmr"].scenarios == ("reconstruction",) and "reconstruction" not in specs["tpgmm"].scenarios
+    # SEDS never runs outside its range: with K = 7…9 asked for, at 7; with 8…11, not at all
+    assert {spec.name: spec.kernels for spec in default_specs((7, 8, 9))}["seds"] == (7,)
+    assert "seds" not in {spec.name for spec in default_specs((8, 9, 10, 11))}
+
+
+def _seds_record(case, demo_id, success, endpoint_mm=1.0):
+    return {"scenario": "extrapolation", "case": case, "participant": "p01", "action": "push", "target": "1,0",
+            "demo_id": demo_id, "K": 5, "num_train": 6, "fit_time_s": 0.1, "num_parameters": 145,
+            "optimization_success": success, "model": "seds", "failed": not success,
+            "rmse_m": 0.01 if success else None, "endpoint_error_m": endpoint_mm * 1e-3 if success else None}
+
+
+def test_seds_success_is_counted_once_per_fit_even_where_two_triplets_meet_at_a_target():
+    # One target, two training sets of the same size (the triplets (1,0)-(1,1)-(1,2) and
+    # (1,0)-(2,0)-(3,0)): the first fit passes and is tested on three repetitions, the second
+    # fails on the same three. Per fit that is 1 of 2; per test movement with the two
+    # training sets confused it would be 3 of 3 or 0 of 3.
+    records = ([_seds_record("extrapolation/p01/push/1,0/aaaa", f"m{i}", True) for i in range(3)]
+               + [_seds_record("extrapolation/p01/push/1,0/bbbb", f"m{i}", False) for i in range(3)])
+    results = summarize_results(records, {"path": "", "movements": 3, "participants": ["p01"], "actions": ["push"]},
+                                {})
+    assert results["seds_convergence"] == [{"scenario": "extrapolation", "K": 5, "optimization_success": 0.5,
+                                            "endpoint_convergence_success": None}]
+    row, = results["generalization"]
+    assert (row["n"], row["failed"]) == (6, 3)
+
+
+def test_end_point_errors_are_reported_with_quartiles():
+    records = [_seds_record(f"case{i}", f"m{i}", True, endpoint_mm=value) for i, value in enumerate((1, 2, 3, 4, 5))]
+    row, = summarize_results(records, {"path": "", "movements": 5, "participants": ["p01"], "actions": ["push"]},
+                             {})["generalization"]
+    assert (row["q1_endpoint_error_m"], row["median_endpoint_error_m"], row["q3_endpoint_error_m"]) == \
+        pytest.approx((2e-3, 3e-3, 4e-3))
+
+
+def test_every_record_names_the_fit_it_came_from(tiny_bag):
+    _, demos = tiny_bag
+    spec = {s.name: s for s in default_specs((5,))}["dmp"]
+    cases = [c for c in protocol.few_demo_cases(demos) if c.scenario == "extrapolation"]
+    records = run_task(Task(spec, 5, "p01", "extrapolation"), demos)
+    assert [r["case"] for r in records] == [c.key for c in cases for _ in c.test]
+    assert len({c.key for c in cases}) == len(cases)  # distinct training sets, distinct keys

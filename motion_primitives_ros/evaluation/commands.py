@@ -16,8 +16,8 @@ from ..encoders import ENCODERS
 from ..files import write_atomically
 from . import protocol
 from .report import render_markdown, summarize_results
-from .runner import (GENERALIZATION, ModelSpec, Task, applicable_scenarios, cases_for, default_specs, run_tasks,
-                     write_json_atomically)
+from .runner import (GENERALIZATION, SEDS_KERNELS, ModelSpec, Task, applicable_scenarios, cases_for, default_specs,
+                     run_tasks, write_json_atomically)
 
 QUICK_KERNELS = (3, 7, 11)
 QUICK_SEDS_SCENARIOS = ("reconstruction", "interpolation", "extrapolation")
@@ -111,6 +111,9 @@ def run(args: argparse.Namespace) -> int:
         if unknown:
             raise ValueError(f"--models: {unknown[0]!r} is unknown; valid: {sorted(ENCODERS)}")
         specs = [s for s in specs if s.encoder in args.models]
+        if "seds" in args.models and not any(s.encoder == "seds" for s in specs):
+            raise ValueError(f"--kernels: SEDS runs at K = {SEDS_KERNELS[0]}…{SEDS_KERNELS[-1]} only "
+                             f"(the paper's range, DESIGN §6); {list(kernels)} has none of them")
     requested = [scenario for part in args.protocol for scenario in PROTOCOL_PARTS[part]]
     scenarios = applicable_scenarios(demos, dict.fromkeys(requested))
     results = evaluate(demos, specs, scenarios, participants, args.out, jobs=args.jobs,

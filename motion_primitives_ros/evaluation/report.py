@@ -31,13 +31,16 @@ def _group(records: Iterable[dict[str, Any]], keys: Sequence[str]) -> dict[tuple
 def _error_summary(group: list[dict[str, Any]]) -> dict[str, Any]:
     ok = [r for r in group if not r["failed"]]
     errors = summarize(r["rmse_m"] for r in ok)
+    endpoint = summarize(r["endpoint_error_m"] for r in ok)
     return {
         "n": len(group),
         "failed": len(group) - len(ok),
         "median_rmse_m": errors["median"] if ok else None,
         "q1_rmse_m": errors["q1"] if ok else None,
         "q3_rmse_m": errors["q3"] if ok else None,
-        "median_endpoint_error_m": _median(r["endpoint_error_m"] for r in ok),
+        "median_endpoint_error_m": endpoint["median"] if endpoint["n"] else None,
+        "q1_endpoint_error_m": endpoint["q1"] if endpoint["n"] else None,
+        "q3_endpoint_error_m": endpoint["q3"] if endpoint["n"] else None,
         "fit_time_median_s": _median(r["fit_time_s"] for r in group),
         "generate_time_median_s": _median(r.get("generate_time_s") for r in group),
     }
@@ -66,7 +69,9 @@ def summarize_results(records: Sequence[dict[str, Any]], dataset: dict[str, Any]
     seds = []
     seds_records = [r for r in records if r["model"] in ("seds", "seds*")]
     for (scenario, kernels), group in _group(seds_records, ("scenario", "K")).items():
-        fits = {(r["target"], r.get("num_train"), r["demo_id"]): r for r in group if r["model"] == "seds"}
+        # one entry per fit: a fit has a record per test movement, and one target can be
+        # tested from two training sets (two grid triplets meet at it)
+        fits = {r["case"]: r for r in group if r["model"] == "seds"}
         relaxed = [r for r in group if r["model"] == "seds*"]
         seds.append({
             "scenario": scenario, "K": kernels,
@@ -132,7 +137,9 @@ def render_markdown(results: dict[str, Any]) -> str:
         return f"{_mm(row['median_rmse_m'])} ({_mm(row['q1_rmse_m'])}–{_mm(row['q3_rmse_m'])}){failed}"
 
     def endpoint_cell(row):
-        return "—" if row is None else _mm(row["median_endpoint_error_m"])
+        if row is None or row["median_endpoint_error_m"] is None:
+            return "—"
+        return f"{_mm(row['median_endpoint_error_m'])} ({_mm(row['q1_endpoint_error_m'])}–{_mm(row['q3_endpoint_error_m'])})"
 
     variance = {v["scenario"]: v for v in results["human_variance"]}
     sections = [("Reconstruction", results["reconstruction"], "reconstruction")]
@@ -153,7 +160,7 @@ def render_markdown(results: dict[str, Any]) -> str:
             lines += [f"Human variance d_h between repetitions of the test targets: "
                       f"{_mm(v['median_m'])} mm ({_mm(v['q1_m'])}–{_mm(v['q3_m'])}), {v['n']} pairs.", ""]
         lines += ["Median RMS error d:", ""] + _table(rows, models, kernels, error_cell) + [""]
-        lines += ["Median end-point error d_e (mm):", ""] + _table(rows, models, kernels, endpoint_cell) + [""]
+        lines += ["End-point error d_e (mm): median (q1–q3).", ""] + _table(rows, models, kernels, endpoint_cell) + [""]
 
     if results["seds_convergence"]:
         lines += ["## SEDS convergence", "", "| scenario | K | optimization success | end-point convergence (SEDS*) |",

@@ -64,7 +64,7 @@ GENERALIZATION = ("interpolation", "extrapolation", "many", "leave_one_out")
 def default_specs(kernels: Sequence[int] = ALL_KERNELS, variants: bool = False) -> list[ModelSpec]:
     """The paper's comparison: every framework in the scenarios it supports."""
     kernels = tuple(kernels)
-    seds_kernels = tuple(k for k in kernels if k in SEDS_KERNELS) or (min(kernels),)
+    seds_kernels = tuple(k for k in kernels if k in SEDS_KERNELS)  # none: SEDS is left out
     specs = [
         ModelSpec("dmp", kernels, ("reconstruction",) + GENERALIZATION),
         ModelSpec("ocp", kernels, ("reconstruction",) + GENERALIZATION),
@@ -78,7 +78,7 @@ def default_specs(kernels: Sequence[int] = ALL_KERNELS, variants: bool = False) 
             for method in ("endpoint", "distance"):
                 specs.append(ModelSpec(name, kernels, GENERALIZATION, hyperparameters={"generalization": method},
                                        label=f"{name}/{method}"))
-    return [spec for spec in specs if spec.encoder in ENCODERS]
+    return [spec for spec in specs if spec.encoder in ENCODERS and spec.kernels]
 
 
 @dataclass(frozen=True)
@@ -190,8 +190,8 @@ def run_task(task: Task, demos: Sequence[LabeledDemonstration]) -> list[dict[str
         optimization_success = bool(getattr(model, "optimization_success", True)) if model is not None else False
         for index in case.test:
             base = {
-                "scenario": case.scenario, "participant": case.participant, "action": case.action,
-                "target": case.target, "demo_id": local[index].id, "K": task.kernels,
+                "scenario": case.scenario, "case": case.key, "participant": case.participant,
+                "action": case.action, "target": case.target, "demo_id": local[index].id, "K": task.kernels,
                 "num_train": len(case.train), "fit_time_s": fit_time,
                 "num_parameters": int(model.num_parameters) if model is not None else None,
                 "optimization_success": optimization_success,
