@@ -144,9 +144,11 @@ def _outputs(model: Any, spec: ModelSpec, test: LabeledDemonstration) -> dict[st
             output = generated.positions if model.boundary_exact else model.exact_ends(
                 generated.t, generated.positions, target.start, target.goal)
         else:  # relaxed: SEDS*, the model's own verdict (within 5 mm, 72.5–138 % of the time)
+            started = time.perf_counter()
             run = model.relaxed_run(target.start, target.goal, num_samples=target.num_samples)
             converged = run.on_time
-            record.update(duration_ratio=float(run.duration_ratio), endpoint_converged=bool(converged),
+            record.update(generate_time_s=time.perf_counter() - started,  # its own integration, not the plain one
+                          duration_ratio=float(run.duration_ratio), endpoint_converged=bool(converged),
                           rmse_m=human_variance(run.trajectory, target) if converged else None,
                           endpoint_error_m=endpoint_error(run.trajectory, target) if converged else None)
             results[variant] = record
