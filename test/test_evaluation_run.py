@@ -71,6 +71,15 @@ def test_a_rerun_reuses_finished_tasks(tiny_bag, tmp_path):
     assert [f.stat().st_mtime_ns for f in sorted((tmp_path / "tasks").iterdir())] == stamps
 
 
+def test_a_task_file_of_an_older_format_is_named_not_silently_used(tiny_bag, tmp_path, capsys):
+    bag, _ = tiny_bag
+    assert run(bag, tmp_path, "--no-plots", "--protocol", "reconstruction") == 0
+    stale = sorted((tmp_path / "tasks").iterdir())[0]
+    stale.write_text(json.dumps([{k: v for k, v in r.items() if k != "case"} for r in json.loads(stale.read_text())]))
+    assert run(bag, tmp_path, "--no-plots", "--protocol", "reconstruction", "--report-only") == 2
+    assert f"{stale}: its records have no 'case'" in capsys.readouterr().err
+
+
 def test_report_only_fits_nothing_and_says_what_is_missing(tiny_bag, tmp_path):
     bag, demos = tiny_bag
     assert run(bag, tmp_path, "--no-plots", "--protocol", "reconstruction") == 0

@@ -267,5 +267,10 @@ def run_tasks(tasks: Sequence[Task], demos: Sequence[LabeledDemonstration], task
                     bar.update()
     records: list[dict[str, Any]] = []
     for task in tasks:
-        records += json.loads(task.file_in(task_dir).read_text(encoding="utf-8"))
+        path = task.file_in(task_dir)
+        found = json.loads(path.read_text(encoding="utf-8"))
+        if any("case" not in record for record in found):
+            raise ValueError(f"{path}: its records have no 'case' (written by a version before records named "
+                             "their fit); delete the file and rerun to recompute that task")
+        records += found
     return records
