@@ -1,6 +1,7 @@
 """Stable Estimator of Dynamical Systems (Khansari-Zadeh & Billard 2011; paper §3.C;
-DESIGN §4.4), stable by construction; a single-movement fit takes 0.1–0.3 s (median over the
-synthetic set at K = 4…7; 1.7 s at K = 3, where some movements need every restart).
+DESIGN §4.4), stable by construction; a single-movement fit takes 0.1–0.3 s on the synthetic
+set at K = 4…7 and 1.3–4.2 s at K = 3 (by participant: the slow ones have many movements
+that need every restart).
 
 Model. In the goal frame (target x* at the origin, x ← x − goal) a first-order
 autonomous system
