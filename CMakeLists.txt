@@ -33,9 +33,11 @@ install(DIRECTORY config bags msg srv DESTINATION share/${PROJECT_NAME})
 
 if(BUILD_TESTING)
   # `colcon test` runs the rclpy node tests against the built interfaces, and the
-  # ROS-free service tests, from the install space.
+  # ROS-free service tests, from the install space. Here ROS is there by definition, so the
+  # node tests fail instead of skipping when rclpy or the interfaces cannot be imported.
   find_package(ament_cmake_pytest REQUIRED)
-  ament_add_pytest_test(test_node test/test_node.py TIMEOUT 300)
+  ament_add_pytest_test(test_node test/test_node.py TIMEOUT 300
+    ENV MOTION_PRIMITIVES_REQUIRE_ROS=1)
   ament_add_pytest_test(test_service test/test_service.py TIMEOUT 300)
   ament_add_pytest_test(test_conversions test/test_conversions.py TIMEOUT 120)
 endif()

@@ -63,6 +63,8 @@ SETPOINT_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
 )
 NS_PER_S = 1_000_000_000
+#: longest wait of the main spin loop before it looks at the context again (see ``main``)
+SHUTDOWN_POLL_S = 0.25
 
 
 def _descriptor(description: str, *, integers: tuple[int, int] | None = None,
@@ -317,7 +319,12 @@ def main(args: Sequence[str] | None = None) -> int:
         executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS)
         node = MotionPrimitivesNode()
         executor.add_node(node)
-        executor.spin()  # returns once the context is shut down (SIGTERM, rclpy.shutdown())
+        # Not executor.spin(): on SIGINT / SIGTERM rclpy's signal thread triggers the executors'
+        # guard conditions *before* it shuts the contexts down (rclpy signal_handler.cpp), so a
+        # spin that wakes in between finds the context still valid and waits again, forever
+        # (about 1 in 8 SIGTERMs here). A bounded wait looks at the context again in time.
+        while rclpy.ok(context=node.context):
+            executor.spin_once(timeout_sec=SHUTDOWN_POLL_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException) as exc:  # bad parameters: RequestError, ModelStoreError, range, type

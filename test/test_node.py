@@ -19,18 +19,30 @@ from pathlib import Path
 
 import pytest
 
-rclpy = pytest.importorskip("rclpy")
+#: set by `colcon test` (CMakeLists.txt): there a missing rclpy or interface fails, not skips
+REQUIRE_ROS = os.environ.get("MOTION_PRIMITIVES_REQUIRE_ROS") == "1"
+
+
+def _skip_without_ros(reason: str) -> None:
+    if REQUIRE_ROS:
+        pytest.fail(f"MOTION_PRIMITIVES_REQUIRE_ROS=1 but {reason}", pytrace=False)
+    pytest.skip(reason, allow_module_level=True)
+
+
+try:
+    import rclpy
+except ImportError as exc:
+    _skip_without_ros(f"rclpy is not importable ({exc}): no sourced ROS 2")
 
 import motion_primitives_ros  # noqa: E402
 
 try:
     from motion_primitives_ros.srv import DeleteModel, Generalize, Learn, ListModels  # noqa: E402
 except ImportError as exc:  # rclpy present, package not built (or the source tree imported first)
-    pytest.skip(
+    _skip_without_ros(
         f"motion_primitives_ros.srv is not importable ({exc}); motion_primitives_ros came from "
         f"{Path(motion_primitives_ros.__file__).parent} — build the package with colcon, source "
-        "install/setup.bash and run the tests so that the installed package is imported",
-        allow_module_level=True)
+        "install/setup.bash and run the tests so that the installed package is imported")
 
 from geometry_msgs.msg import PoseStamped  # noqa: E402
 from nav_msgs.msg import Path as PathMessage  # noqa: E402
