@@ -149,6 +149,27 @@ class LearnResponse:
 
 
 @dataclass(frozen=True)
+class LearnProgress:
+    """Where a learn is: ``stage`` (one of :data:`LEARN_STAGES`), ``fraction`` of the whole
+    learn done (0 to 1) and ``detail``, what the stage is doing (``"attempt 2 of 4, …"``)."""
+
+    stage: str
+    fraction: float
+    detail: str = ""
+
+
+#: the stages of a learn in order, with the share of the whole learn each ends at
+LEARN_STAGES = {"reading": 0.1, "fitting": 0.9, "storing": 1.0}
+
+#: called at a learn's safe points; raising :class:`LearnCancelled` from it stops the learn there
+LearnProgressCallback = Callable[[LearnProgress], None]
+
+
+class LearnCancelled(Exception):
+    """Raised by a learn's progress callback to stop it at the next safe point; nothing is stored."""
+
+
+@dataclass(frozen=True)
 class Pose:
     """A pose: ``position`` (x, y, z) in metres, ``orientation`` quaternion (x, y, z, w)."""
 
@@ -409,8 +430,14 @@ def training_rmse(model: Any, demos: Sequence[Trajectory]) -> float:
     return float(np.median(errors))
 
 
-def learn_model(request: LearnRequest, settings: ServiceSettings, *, now_ns: int | None = None) -> StoredModel:
-    """Read, select, fit: a :class:`StoredModel` for ``request``, or a :class:`RequestError`."""
+def learn_model(request: LearnRequest, settings: ServiceSettings, *, now_ns: int | None = None,
+                progress: LearnProgressCallback | None = None) -> StoredModel:
+    """Read, select, fit: a :class:`StoredModel` for ``request``, or a :class:`RequestError`.
+
+    ``progress`` hears the ``reading`` and ``fitting`` stages, the latter at every safe point
+    of the fit (``Encoder.fit``'s ``progress``); :class:`LearnCancelled` raised by it leaves here.
+    """
+    report = _stage_reporter(progress)
     encoder_name = _text("encoder", request.encoder).strip() or settings.default_encoder
     if encoder_name not in ENCODERS:
         raise RequestError(f"encoder: {encoder_name!r} is unknown; valid: {sorted(ENCODERS)}")
@@ -440,6 +467,7 @@ def learn_model(request: LearnRequest, settings: ServiceSettings, *, now_ns: int
     topics = [topic for topic in _texts("topics", request.topics) if topic.strip()]
     bag_path = resolve_bag_path(request.bag_path, settings.bag_roots())
 
+    report("reading", 0.0, str(bag_path))
     try:
         if topics:
             available = list_topics(bag_path)
@@ -452,8 +480,10 @@ def learn_model(request: LearnRequest, settings: ServiceSettings, *, now_ns: int
         raise _bag_error(exc, {"action": action, "participant": participant, "demo_ids": demo_ids}) from None
     _check_consistent(demos)
     trajectories = [demo.trajectory for demo in demos]
+    report("fitting", 0.0, f"{encoder_name} K={num_kernels} on {len(demos)} demonstrations")
     try:
-        model = encoder.fit(trajectories)
+        model = encoder.fit(trajectories, progress=None if progress is None else (
+            lambda fraction, detail: report("fitting", fraction, detail)))
         fit_error = training_rmse(model, trajectories)
     except (EncoderError, TrajectoryError) as exc:
         raise RequestError(f"demonstrations ({len(demos)} selected): {exc}") from None
@@ -466,6 +496,18 @@ def learn_model(request: LearnRequest, settings: ServiceSettings, *, now_ns: int
         selection={"action": action, "participant": participant, "demo_ids": demo_ids},
     )
     return StoredModel(model_id, model, metadata)
+
+
+def _stage_reporter(progress: LearnProgressCallback | None) -> Callable[[str, float, str], None]:
+    """``report(stage, fraction of the stage, detail)`` → ``progress`` with the whole learn's fraction."""
+    starts = dict(zip(LEARN_STAGES, [0.0, *LEARN_STAGES.values()]))
+
+    def report(stage: str, fraction: float, detail: str) -> None:
+        if progress is not None:
+            start = starts[stage]
+            progress(LearnProgress(stage, start + (LEARN_STAGES[stage] - start) * min(max(fraction, 0.0), 1.0), detail))
+
+    return report
 
 
 # ---------------------------------------------------------------------- generalization
@@ -608,6 +650,8 @@ class MotionPrimitivesService:
     def _guarded(what: str, action: Callable[[], Answer], failure: Callable[[str], Answer]) -> Answer:
         try:
             return action()
+        except LearnCancelled as exc:
+            return failure(f"cancelled{f': {exc}' if str(exc) else ''}; nothing was stored")
         except (RequestError, ModelStoreError) as exc:
             return failure(str(exc))
         except (BagError, EncoderError, TrajectoryError) as exc:  # not mapped to a field above
@@ -616,10 +660,14 @@ class MotionPrimitivesService:
             LOG.exception("%s failed", what)
             return failure(f"internal error in {what} ({type(exc).__name__}: {exc}); please report it")
 
-    def learn(self, request: LearnRequest) -> LearnResponse:
+    def learn(self, request: LearnRequest, progress: LearnProgressCallback | None = None) -> LearnResponse:
+        """Learn and store; ``progress`` as in :func:`learn_model`, plus the ``storing`` stage, the
+        last point where :class:`LearnCancelled` stops the learn (and nothing is stored)."""
         def run() -> LearnResponse:
-            stored = learn_model(request, self.settings, now_ns=self.clock_ns())
-            self.store.save(stored)
+            stored = learn_model(request, self.settings, now_ns=self.clock_ns(), progress=progress)
+            report = _stage_reporter(progress)
+            report("storing", 0.0, f"{stored.model_id!r} in {self.store.folder}")
+            self.store.save(stored)  # no report after this: a cancel here would come too late
             info = ModelInfo.of(stored)
             units = "m" if stored.metadata.cartesian else "joint units"
             return LearnResponse(True, (
@@ -656,6 +704,7 @@ class MotionPrimitivesService:
 
 __all__ = [
     "MODEL_ID_PATTERN", "DeleteResponse", "GeneralizeRequest", "GeneralizeResponse", "GeneratedTrajectory",
+    "LEARN_STAGES", "LearnCancelled", "LearnProgress", "LearnProgressCallback",
     "LearnRequest", "LearnResponse", "ModelInfo", "MotionPrimitivesService", "Pose", "RequestError",
     "ServiceSettings", "generate", "learn_model", "parse_parameters_yaml", "resolve_bag_path",
 ]

@@ -194,16 +194,19 @@ def test_every_fit_passes_the_paper_test(fitted, movements, kernels):
     _check_paper_test(fitted[kernels], movements)
 
 
+@pytest.mark.slow
 def test_reproduction_stage_rescues_most_fits_the_mse_optimum_fails():
-    # K = 3, one attempt each: the MSE optimum fails the paper's test on about half of these
-    # movements (it leaves the start too fast); J + βP rescues nearly all of them.
-    movements = human_like_set(26, seed=0)
+    """J + βP passes the paper's test on at least 3 in 4 of the movements whose MSE optimum fails it."""
+    # K = 3, one attempt each: the MSE optimum fails on about half of these movements (it leaves
+    # the start too fast). Three sets, because on one set of 26 the rescued share moves by a
+    # fit or two between BLAS builds (7 of 9 on one, 8 of 9 on another).
+    movements = [m for seed in range(3) for m in human_like_set(26, seed=seed)]
     mse_only = make_encoder("seds", 3, reproduction_weight=0.0, max_restarts=0)
     staged = make_encoder("seds", 3, max_restarts=0)
     failed = [m for m in movements if not mse_only.fit([m]).optimization_success]
-    assert len(failed) >= 6
+    assert len(failed) >= 20
     rescued = [staged.fit([m]) for m in failed]
-    assert np.mean([model.optimization_success for model in rescued]) >= 0.8
+    assert np.mean([model.optimization_success for model in rescued]) >= 0.75
     for model, demo in zip(rescued, failed):
         if model.optimization_success:  # the report is the test it passed
             errors = np.linalg.norm(model.generate().positions - demo.positions, axis=1)

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Any, ClassVar, Mapping, Sequence
+from typing import Any, Callable, ClassVar, Mapping, Sequence
 
 import numpy as np
 
@@ -28,6 +28,11 @@ from ..trajectory import Trajectory, TrajectoryError
 MODEL_FORMAT = "motion_primitives_ros.model"
 MODEL_FORMAT_VERSION = 1
 MAX_NUM_SAMPLES = 1_000_000
+
+#: A fit's progress report, called at its safe points as ``progress(fraction, detail)``: the
+#: fraction of the fit done (0 to 1) and what it is doing (``"attempt 2 of 4"``). It may raise
+#: to stop the fit right there; the exception leaves ``fit`` and no model is returned.
+FitProgress = Callable[[float, str], None]
 MAX_DURATION_S = 3600.0
 
 
@@ -217,8 +222,13 @@ class Encoder(ABC):
         return self.num_kernels + 1
 
     @abstractmethod
-    def fit(self, demos: Sequence[Trajectory]) -> "Model":
-        """Fit one model on all ``demos`` (one for reconstruction, several to generalize)."""
+    def fit(self, demos: Sequence[Trajectory], *, progress: FitProgress | None = None) -> "Model":
+        """Fit one model on all ``demos`` (one for reconstruction, several to generalize).
+
+        ``progress`` is called at the fit's safe points (:data:`FitProgress`): every EM
+        iteration (tbGMR, TP-GMM), every optimizer iteration and restart (SEDS). The closed-form
+        fits (DMP, OCP, ProMP) take milliseconds and report nothing.
+        """
 
     def fit_each(self, demos: Sequence[Trajectory]) -> list["Model"]:
         """One single-demonstration model per demo; encoders vectorize this where it pays."""

@@ -46,7 +46,7 @@ from scipy import signal
 
 from ..trajectory import Trajectory
 from .averaging import AveragingModel
-from .base import DemoSummary, Encoder, Hyperparameter, check_demos
+from .base import DemoSummary, Encoder, FitProgress, Hyperparameter, check_demos
 from .batch import DemoBatch, solve_batched_least_squares
 
 #: Grid intervals for the unit responses: divisible by K − 1 for every K up to 11.
@@ -133,7 +133,7 @@ class DMPEncoder(Encoder):
     def responses(self) -> tuple[np.ndarray, ...]:
         return unit_responses(self.num_kernels, self.kappa, *self.gains)
 
-    def fit(self, demos: Sequence[Trajectory]) -> "DMPModel":
+    def fit(self, demos: Sequence[Trajectory], *, progress: FitProgress | None = None) -> "DMPModel":
         demos = check_demos(demos, self.min_samples, self.name)
         return DMPModel(self, DemoSummary.of(demos), self._raw_weights(DemoBatch.of(demos)))
 

@@ -60,7 +60,7 @@ is positive semi-definite by construction.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -294,6 +294,7 @@ def fit_gmm_batch(
     tolerance: float = DEFAULT_TOLERANCE,
     num_components: int | None = None,
     block_sizes: Sequence[int] | None = None,
+    progress: Callable[[float, str], None] | None = None,
 ) -> BatchFit:
     """B independent EM fits at once on padded samples (B, N, D).
 
@@ -301,7 +302,8 @@ def fit_gmm_batch(
     optional non-negative sample weights; ``initial_labels`` (B, N) are hard labels in
     [0, K) (ignored on padding). ``regularization`` ε ≥ 0 is a scalar or (D,) and is
     added to every covariance diagonal after each M-step. ``block_sizes`` (summing to D)
-    makes covariances block-diagonal (see the module docstring).
+    makes covariances block-diagonal (see the module docstring). ``progress(fraction, detail)``
+    is called after every E-step but the last (the encoders' ``FitProgress``; it may raise).
     """
     samples = np.asarray(samples, dtype=np.float64)
     if samples.ndim != 3 or samples.shape[1] < 1 or samples.shape[2] < 1:
@@ -371,6 +373,8 @@ def fit_gmm_batch(
             active, phi, w, responsibilities, current = (
                 active[keep], phi[keep], w[keep], responsibilities[keep], current[keep]
             )
+        if progress is not None:
+            progress(iteration / max_iterations, f"EM iteration {iteration} of at most {max_iterations}")
         mass, augmented = _m_step(phi, responsibilities, shift, block_mask)
         previous = current
         iteration += 1

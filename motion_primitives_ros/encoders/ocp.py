@@ -23,7 +23,7 @@ from numpy.polynomial import chebyshev
 
 from ..trajectory import Trajectory
 from .averaging import AveragingModel
-from .base import DemoSummary, Encoder, Hyperparameter, check_demos
+from .base import DemoSummary, Encoder, FitProgress, Hyperparameter, check_demos
 from .batch import DemoBatch, solve_batched_least_squares
 from .tracking import TrackingWeights, track_chebyshev
 
@@ -43,7 +43,7 @@ class OCPEncoder(Encoder):
         h = self.hyperparameters
         return TrackingWeights(h["q1"], h["q2"], h["R"])
 
-    def fit(self, demos: Sequence[Trajectory]) -> "OCPModel":
+    def fit(self, demos: Sequence[Trajectory], *, progress: FitProgress | None = None) -> "OCPModel":
         demos = check_demos(demos, self.min_samples, self.name)
         return OCPModel(self, DemoSummary.of(demos), self._coefficients(DemoBatch.of(demos)))
 

@@ -64,7 +64,7 @@ import numpy as np
 from scipy.linalg import block_diag
 
 from ..trajectory import Trajectory
-from .base import DemoSummary, Encoder, EncoderError, Hyperparameter, Model, check_demos, decode_array, encode_array
+from .base import DemoSummary, Encoder, EncoderError, FitProgress, Hyperparameter, Model, check_demos, decode_array, encode_array
 from .batch import DemoBatch
 
 CONDITIONING = ("start", "start_goal", "none")
@@ -165,7 +165,7 @@ class ProMPEncoder(Encoder):
         block = h["prior_std"] ** 2 * prior_correlation(self.num_kernels, float(h["prior_length"]))
         return np.kron(np.eye(dim), block)
 
-    def fit(self, demos: Sequence[Trajectory]) -> "ProMPModel":
+    def fit(self, demos: Sequence[Trajectory], *, progress: FitProgress | None = None) -> "ProMPModel":
         demos = check_demos(demos, self.min_samples, self.name)
         weights = self.demo_weights(DemoBatch.of(demos))  # (B, DK)
         mean = weights.mean(axis=0)

@@ -91,7 +91,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, ClassVar, Mapping, NamedTuple, Sequence
+from typing import Any, Callable, ClassVar, Mapping, NamedTuple, Sequence
 
 import numpy as np
 from scipy import integrate, optimize, signal
@@ -101,6 +101,7 @@ from .base import (
     DemoSummary,
     Encoder,
     EncoderError,
+    FitProgress,
     Hyperparameter,
     Model,
     check_demos,
@@ -726,11 +727,11 @@ class SEDSEncoder(Encoder):
         return float(self.hyperparameters["stability_margin"])
 
     # ------------------------------------------------------------------ fitting
-    def fit(self, demos: Sequence[Trajectory]) -> "SEDSModel":
+    def fit(self, demos: Sequence[Trajectory], *, progress: FitProgress | None = None) -> "SEDSModel":
         with _single_threaded_blas():
-            return self._fit(demos)
+            return self._fit(demos, progress)
 
-    def _fit(self, demos: Sequence[Trajectory]) -> "SEDSModel":
+    def _fit(self, demos: Sequence[Trajectory], progress: FitProgress | None) -> "SEDSModel":
         demos = check_demos(demos, self.min_samples, self.name)
         dim, kernels = demos[0].dim, self.num_kernels
         total = sum(demo.num_samples for demo in demos)
@@ -761,11 +762,11 @@ class SEDSEncoder(Encoder):
         targets = ReproductionTargets.of([offsets[0] / length], first.sample_period,
                                          REPRODUCTION_TOLERANCE_M / length)
         return self._optimize(DemoSummary.of(demos), x, v, length, gating, targets,
-                              first.positions - first.goal, first.t)
+                              first.positions - first.goal, first.t, progress)
 
     def _optimize(self, summary: DemoSummary, x: np.ndarray, v: np.ndarray, length: float,
                   gating: tuple[np.ndarray, ...], targets: ReproductionTargets, first: np.ndarray,
-                  first_t: np.ndarray) -> "SEDSModel":
+                  first_t: np.ndarray, progress: FitProgress | None) -> "SEDSModel":
         h = self.hyperparameters
         kernels, dim = self.num_kernels, x.shape[1]
         layout = ParameterLayout(kernels, dim)
@@ -773,7 +774,20 @@ class SEDSEncoder(Encoder):
         best: tuple[float, SEDSDynamics, FitReport] | None = None
         iterations = 0
         restarts = self.restarts_for(len(summary.starts))
+        budget = max(1, h["refinement_iterations"] + h["reproduction_iterations"])  # optimizer steps per attempt
+        steps_in_attempt = 0
+
+        def step(_: object = None) -> None:
+            """One optimizer iteration done: the safe point where ``progress`` may stop the fit."""
+            nonlocal steps_in_attempt
+            steps_in_attempt += 1
+            if progress is not None:
+                progress((attempt + min(steps_in_attempt, budget) / budget) / (restarts + 1),
+                         f"attempt {attempt + 1} of {restarts + 1}, optimizer iteration {steps_in_attempt}")
+
         for attempt in range(restarts + 1):
+            steps_in_attempt = -1
+            step()  # the attempt's start
             logits, means, cholesky = gating
             if attempt:
                 amount = h["jitter"] * (1.0 + attempt / 5.0)
@@ -793,12 +807,12 @@ class SEDSEncoder(Encoder):
             for candidate in candidates:
                 if isinstance(candidate, str):
                     candidate, steps = self._reproduction_stage(layout, closest, x, v, length, targets,
-                                                                first, first_t)
+                                                                first, first_t, step)
                     iterations += steps
                 elif candidate is None:
                     result = optimize.minimize(
                         mse_objective, vector, args=(layout, x, v, self.margin), jac=True, method="L-BFGS-B",
-                        bounds=layout.bounds(),
+                        bounds=layout.bounds(), callback=step,
                         options={"maxiter": h["refinement_iterations"], "ftol": 1e-10, "gtol": 1e-8},
                     )
                     iterations += int(result.nit)
@@ -832,9 +846,10 @@ class SEDSEncoder(Encoder):
 
     def _reproduction_stage(self, layout: ParameterLayout, vector: np.ndarray, x: np.ndarray, v: np.ndarray,
                             length: float, targets: ReproductionTargets, first: np.ndarray,
-                            first_t: np.ndarray) -> tuple[np.ndarray, int]:
+                            first_t: np.ndarray, step: Callable[[], None]) -> tuple[np.ndarray, int]:
         """L-BFGS-B on J + β P from ``vector`` (the MSE optimum), stopped as soon as the
-        paper's test passes (checked every ``REPRODUCTION_CHECK`` iterations)."""
+        paper's test passes (checked every ``REPRODUCTION_CHECK`` iterations); ``step()`` after
+        every iteration."""
         h = self.hyperparameters
         weight = h["reproduction_weight"]
 
@@ -846,6 +861,7 @@ class SEDSEncoder(Encoder):
         count = [0]
 
         def check(intermediate_result: optimize.OptimizeResult) -> None:
+            step()
             count[0] += 1
             if count[0] % REPRODUCTION_CHECK == 0:
                 max_error, end_error = self._test(self._physical(layout, intermediate_result.x, length),

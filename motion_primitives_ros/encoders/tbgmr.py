@@ -41,7 +41,7 @@ import numpy as np
 from scipy import signal
 
 from ..trajectory import Trajectory
-from .base import DemoSummary, Encoder, EncoderError, Hyperparameter, Model, check_demos
+from .base import DemoSummary, Encoder, EncoderError, FitProgress, Hyperparameter, Model, check_demos
 from .batch import DemoBatch
 from .gmm import DEFAULT_TOLERANCE, GaussianMixture, fit_gmm_batch, gmr, time_based_labels
 
@@ -121,14 +121,14 @@ class TBGMREncoder(Encoder):
         value = self.hyperparameters["regularization"]
         return default_regularization(self.num_kernels) if value is None else float(value)
 
-    def fit(self, demos: Sequence[Trajectory]) -> "TBGMRModel":
+    def fit(self, demos: Sequence[Trajectory], *, progress: FitProgress | None = None) -> "TBGMRModel":
         """One GMM over the (phase, position) samples of all ``demos`` pooled."""
         demos = check_demos(demos, self.min_samples, self.name)
         batch = DemoBatch.of(demos)
         samples = time_position_samples(batch)
         dim = samples.shape[-1]
         mixture = self._fit(
-            samples.reshape(1, -1, dim), batch.phase.reshape(1, -1), batch.mask.reshape(1, -1)
+            samples.reshape(1, -1, dim), batch.phase.reshape(1, -1), batch.mask.reshape(1, -1), progress
         )[0]
         return TBGMRModel(self, DemoSummary.of(demos), mixture)
 
@@ -139,7 +139,8 @@ class TBGMREncoder(Encoder):
         mixtures = self._fit(time_position_samples(batch), batch.phase, batch.mask)
         return [TBGMRModel(self, DemoSummary.of([demo]), mixture) for demo, mixture in zip(demos, mixtures)]
 
-    def _fit(self, samples: np.ndarray, phase: np.ndarray, mask: np.ndarray) -> list[GaussianMixture]:
+    def _fit(self, samples: np.ndarray, phase: np.ndarray, mask: np.ndarray,
+             progress: FitProgress | None = None) -> list[GaussianMixture]:
         return fit_gmm_batch(
             samples,
             time_based_labels(phase, self.num_kernels),
@@ -148,6 +149,7 @@ class TBGMREncoder(Encoder):
             max_iterations=int(self.hyperparameters["max_iterations"]),
             tolerance=self.hyperparameters["tolerance"],
             num_components=self.num_kernels,
+            progress=progress,
         ).mixtures()
 
 

@@ -43,7 +43,7 @@ import numpy as np
 
 from ..filtering import low_pass
 from ..trajectory import Trajectory
-from .base import DemoSummary, Encoder, EncoderError, Hyperparameter, Model, check_demos, decode_array, encode_array
+from .base import DemoSummary, Encoder, EncoderError, FitProgress, Hyperparameter, Model, check_demos, decode_array, encode_array
 from .batch import DemoBatch
 from .gmm import GaussianMixture, fit_gmm_batch, gmr, time_based_labels
 from .tbgmr import EM_SPECS, phase_of
@@ -100,7 +100,7 @@ class TPGMMEncoder(Encoder):
                                     minimum=0.0, maximum=1.0),
     }
 
-    def fit(self, demos: Sequence[Trajectory]) -> "TPGMMModel":
+    def fit(self, demos: Sequence[Trajectory], *, progress: FitProgress | None = None) -> "TPGMMModel":
         """One TP-GMM over all ``demos`` (the few / many sets of DESIGN §6)."""
         demos = check_demos(demos, self.min_samples, self.name)
         batch = DemoBatch.of(demos)
@@ -114,6 +114,7 @@ class TPGMMEncoder(Encoder):
             tolerance=self.hyperparameters["tolerance"],
             num_components=self.num_kernels,
             block_sizes=[demos[0].dim + 1] * NUM_FRAMES,
+            progress=progress,
         )
         size = demos[0].dim + 1
         means = fit.means[0].reshape(self.num_kernels, NUM_FRAMES, size).transpose(1, 0, 2)
