@@ -9,12 +9,14 @@ find_package(std_msgs REQUIRED)
 find_package(geometry_msgs REQUIRED)
 find_package(nav_msgs REQUIRED)
 find_package(trajectory_msgs REQUIRED)
+find_package(action_msgs REQUIRED)
 
 file(GLOB _msgs RELATIVE ${CMAKE_CURRENT_SOURCE_DIR} msg/*.msg)
 file(GLOB _srvs RELATIVE ${CMAKE_CURRENT_SOURCE_DIR} srv/*.srv)
+file(GLOB _actions RELATIVE ${CMAKE_CURRENT_SOURCE_DIR} action/*.action)
 rosidl_generate_interfaces(${PROJECT_NAME}
-  ${_msgs} ${_srvs}
-  DEPENDENCIES builtin_interfaces std_msgs geometry_msgs nav_msgs trajectory_msgs
+  ${_msgs} ${_srvs} ${_actions}
+  DEPENDENCIES builtin_interfaces std_msgs geometry_msgs nav_msgs trajectory_msgs action_msgs
 )
 
 # rosidl_generator_py already installs a Python package of this name (msg/, srv/ and an
@@ -29,7 +31,7 @@ install(DIRECTORY motion_primitives_ros/
 install(PROGRAMS scripts/motion-primitives scripts/motion_primitives_node
   DESTINATION lib/${PROJECT_NAME})
 
-install(DIRECTORY config bags msg srv DESTINATION share/${PROJECT_NAME})
+install(DIRECTORY config bags msg srv action DESTINATION share/${PROJECT_NAME})
 
 if(BUILD_TESTING)
   # `colcon test` runs the rclpy node tests against the built interfaces, and the
@@ -38,6 +40,9 @@ if(BUILD_TESTING)
   find_package(ament_cmake_pytest REQUIRED)
   ament_add_pytest_test(test_node test/test_node.py TIMEOUT 300
     ENV MOTION_PRIMITIVES_REQUIRE_ROS=1)
+  ament_add_pytest_test(test_node_action test/test_node_action.py TIMEOUT 300
+    ENV MOTION_PRIMITIVES_REQUIRE_ROS=1)
+  ament_add_pytest_test(test_learn_progress test/test_learn_progress.py TIMEOUT 120)
   ament_add_pytest_test(test_service test/test_service.py TIMEOUT 300)
   ament_add_pytest_test(test_conversions test/test_conversions.py TIMEOUT 120)
 endif()

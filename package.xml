@@ -21,8 +21,10 @@
   <depend>trajectory_msgs</depend>
   <depend>sensor_msgs</depend>
   <depend>builtin_interfaces</depend>
+  <depend>action_msgs</depend>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>control_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rosidl_runtime_py</exec_depend>
   <exec_depend>rosidl_default_runtime</exec_depend>

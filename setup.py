@@ -13,7 +13,7 @@ from setuptools import find_packages, setup
 from setuptools.command.build_py import build_py
 
 HERE = Path(__file__).resolve().parent
-SHARED_FOLDERS = ("msg", "srv", "config", "bags")
+SHARED_FOLDERS = ("msg", "srv", "action", "config", "bags")
 
 
 class BuildWithShare(build_py):

@@ -1,4 +1,4 @@
-"""Where the package's shared files are: msg/, srv/, config/ and bags/.
+"""Where the package's shared files are: msg/, srv/, action/, config/ and bags/.
 
 Three layouts, tried in order: a pip install (copied into ``_share/`` by setup.py), a
 ROS 2 install (the package's share directory, found by ament_index), and a source tree
@@ -15,7 +15,7 @@ PACKAGE = "motion_primitives_ros"
 
 @lru_cache(maxsize=None)
 def share_dir() -> Path:
-    """The folder holding msg/, srv/, config/ and bags/."""
+    """The folder holding msg/, srv/, action/, config/ and bags/."""
     here = Path(__file__).resolve().parent
     candidates = [here / "_share"]
     try:  # under ROS 2; absent elsewhere
@@ -37,9 +37,9 @@ def share_dir() -> Path:
 
 
 def interface_files(kind: str) -> list[Path]:
-    """The .msg or .srv files of this package, sorted by name."""
-    if kind not in ("msg", "srv"):
-        raise ValueError(f"kind: {kind!r} is not 'msg' or 'srv'")
+    """The .msg, .srv or .action files of this package, sorted by name."""
+    if kind not in ("msg", "srv", "action"):
+        raise ValueError(f"kind: {kind!r} is not 'msg', 'srv' or 'action'")
     return sorted((share_dir() / kind).glob(f"*.{kind}"))
 
 

@@ -105,3 +105,21 @@ def test_a_cancel_at_the_storing_stage_stores_nothing(service):
     answer = service.learn(_request("dmp", 5, "not_stored"), cancel_at_storing)
     assert not answer.success and answer.message == "cancelled; nothing was stored"
     assert service.store.ids() == []
+
+
+def _fields(text: str, name: str) -> list:
+    from rosbags.typesys import get_types_from_msg
+
+    text = text.replace("\nModelInfo ", "\nmotion_primitives_ros/ModelInfo ")
+    return get_types_from_msg(text, name)[name][1]
+
+
+def test_the_learn_action_has_the_learn_service_fields():
+    """action/Learn: goal = srv/Learn request, result = its response (names and types); feedback as documented."""
+    from motion_primitives_ros.resources import share_dir
+
+    request, response = (share_dir() / "srv" / "Learn.srv").read_text(encoding="utf-8").split("\n---\n")
+    goal, result, feedback = (share_dir() / "action" / "Learn.action").read_text(encoding="utf-8").split("\n---\n")
+    assert _fields(goal, "p/msg/G") == _fields(request, "p/msg/G")
+    assert _fields(result, "p/msg/R") == _fields(response, "p/msg/R")
+    assert [field[0] for field in _fields(feedback, "p/msg/F")] == ["stage", "progress", "detail"]
