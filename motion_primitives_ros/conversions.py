@@ -129,6 +129,7 @@ def read_generalize_request(msg: Any) -> GeneralizeRequest:
         start_positions=[float(v) for v in msg.start_positions],
         goal_positions=[float(v) for v in msg.goal_positions],
         duration=duration_to_seconds(msg.duration), rate=float(msg.rate), stream=bool(msg.stream),
+        execute=bool(msg.execute),
     )
 
 

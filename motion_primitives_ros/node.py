@@ -17,6 +17,12 @@ A thin shell: parameters → :class:`ServiceSettings`, service requests →
   back) only when a stream of the other kind starts, and a subscriber has to be matched
   before it receives anything (the topic is volatile). Any later generalize request cancels
   a running stream.
+- Controller hand-off: with the ``controller_action`` parameter set, a generalize request with
+  ``execute`` sends a joint-space result to that ``control_msgs/action/FollowJointTrajectory``
+  server (ros2_control's joint_trajectory_controller) and answers once the controller reports
+  (``execution``, ``execution_error_code``); it holds one executor thread for the movement's
+  duration. Remapping ``~/joint_trajectory`` to a controller's topic is the fire-and-forget
+  alternative.
 - Concurrency: a ``MultiThreadedExecutor``; one fit at a time (a lock shared by the learn
   service and the action; accepted goals wait in a queue, as in ros2/examples'
   ``server_queue_goals.py``, without holding an executor thread), generalize / list / delete
@@ -42,10 +48,12 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import rclpy
+from action_msgs.msg import GoalStatus
+from control_msgs.action import FollowJointTrajectory
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path as PathMessage
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.exceptions import ParameterException
@@ -79,6 +87,11 @@ NS_PER_S = 1_000_000_000
 SHUTDOWN_POLL_S = 0.25
 #: shortest time between two feedback messages of the learn action (stage changes always go out)
 FEEDBACK_PERIOD_S = 0.1
+#: how long the hand-off waits for the controller's action server, and for it to accept a goal
+CONTROLLER_ANSWER_S = 2.0
+#: the controller's outcome as ``execution`` names it
+EXECUTION_STATUS = {GoalStatus.STATUS_SUCCEEDED: "succeeded", GoalStatus.STATUS_ABORTED: "aborted",
+                    GoalStatus.STATUS_CANCELED: "canceled"}
 
 
 def _descriptor(description: str, *, integers: tuple[int, int] | None = None,
@@ -149,6 +162,10 @@ class MotionPrimitivesNode(Node):
         self.create_service(Generalize, "~/generalize", self._on_generalize, callback_group=self._query_group)
         self.create_service(ListModels, "~/list_models", self._on_list_models, callback_group=self._query_group)
         self.create_service(DeleteModel, "~/delete_model", self._on_delete_model, callback_group=self._query_group)
+        self._controller = None
+        if self.service.settings.controller_action:
+            self._controller = ActionClient(self, FollowJointTrajectory, self.service.settings.controller_action,
+                                            callback_group=ReentrantCallbackGroup())
 
     # ------------------------------------------------------------------ parameters
     def _declare_settings(self) -> ServiceSettings:
@@ -173,6 +190,12 @@ class MotionPrimitivesNode(Node):
             "longest duration a generalize request may ask for (s)", floats=(0.01, 86400.0))).value
         max_samples = self.declare_parameter("max_samples", 100000, _descriptor(
             "most samples one generalization may have", integers=(2, 10_000_000))).value
+        controller_action = self.declare_parameter("controller_action", "", _descriptor(
+            "control_msgs/action/FollowJointTrajectory server that generalize requests with execute send "
+            "joint-space results to, e.g. /joint_trajectory_controller/follow_joint_trajectory; empty = none")).value
+        self._controller_timeout = self.declare_parameter("controller_timeout", 10.0, _descriptor(
+            "how long past the movement's duration an execute waits for the controller's result (s)",
+            floats=(0.0, 3600.0))).value
         hyperparameters = {}
         for name in sorted(ENCODERS):
             text = self.declare_parameter(f"hyperparameters.{name}", "", _descriptor(
@@ -184,6 +207,7 @@ class MotionPrimitivesNode(Node):
             default_encoder=default_encoder, default_num_kernels=int(default_kernels),
             hyperparameters=hyperparameters, frame_id=frame_id, default_rate=float(default_rate),
             max_rate=float(max_rate), max_duration=float(max_duration), max_samples=int(max_samples),
+            controller_action=controller_action.strip(),
         )
 
     # ------------------------------------------------------------------ services
@@ -306,9 +330,44 @@ class MotionPrimitivesNode(Node):
                     self.trajectory_publisher.publish(response.trajectory)
                 if answer.stream and number == self._requests:  # not superseded meanwhile
                     self._start_stream_locked(answer.trajectory, stamp_ns)
+            if answer.execute:
+                self._hand_off(response, float(answer.trajectory.t[-1]))
             return response
 
         return self._answer("generalize", response, fill)
+
+    def _hand_off(self, response: Generalize.Response, duration_s: float) -> None:
+        """Send ``response.trajectory`` to the controller and wait for its result; fill ``execution``,
+        ``execution_error_code`` and, unless it succeeded, ``success`` false and why in ``message``."""
+        name = self.service.settings.controller_action
+        goal = FollowJointTrajectory.Goal(trajectory=response.trajectory)
+        goal.trajectory.header.stamp.sec, goal.trajectory.header.stamp.nanosec = 0, 0  # start at once
+        execution, code, why = "unavailable", 0, (
+            f"no FollowJointTrajectory server at {name!r} within {CONTROLLER_ANSWER_S:g} s (is the controller "
+            "loaded and active?)")
+        if self._controller.wait_for_server(timeout_sec=CONTROLLER_ANSWER_S):
+            sent = self._controller.send_goal_async(goal)
+            execution, why = "timed_out", f"{name!r} did not answer the goal within {CONTROLLER_ANSWER_S:g} s"
+            if _wait(sent, CONTROLLER_ANSWER_S):
+                handle = sent.result()
+                execution, why = "rejected", f"{name!r} rejected the trajectory"
+                if handle.accepted:
+                    finished = handle.get_result_async()
+                    limit = duration_s + self._controller_timeout
+                    execution, why = "timed_out", f"{name!r} reported no result within {limit:.3g} s; goal cancelled"
+                    if _wait(finished, limit):
+                        outcome = finished.result()
+                        code = int(outcome.result.error_code)
+                        execution = EXECUTION_STATUS.get(outcome.status, f"status {outcome.status}")
+                        why = f"{name!r} {execution} (error_code {code}{': ' if outcome.result.error_string else ''}" \
+                              f"{outcome.result.error_string})"
+                    else:
+                        handle.cancel_goal_async()
+        response.execution, response.execution_error_code = execution, code
+        if execution != "succeeded":
+            response.success = False
+            self.get_logger().warning(f"generalize: execution: {why}")
+        response.message = f"{response.message}; execution: {why}"
 
     def _on_list_models(self, request: Any, response: Any) -> Any:
         return self._answer("list_models", response, lambda: cv.fill_list_models_response(
@@ -393,6 +452,13 @@ class MotionPrimitivesNode(Node):
         self.cancel_stream()
         self._learn_action.destroy()  # before the node (ros2/examples' action servers)
         super().destroy_node()
+
+
+def _wait(future: Any, timeout_s: float) -> bool:
+    """Wait in this thread (the executor completes ``future`` in another) up to ``timeout_s``."""
+    done = threading.Event()
+    future.add_done_callback(lambda _: done.set())
+    return done.wait(timeout_s)
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -61,7 +61,9 @@ class ServiceSettings:
     path inside one of them or inside the package's ``bags/``. ``hyperparameters`` maps
     an encoder name to default hyperparameters that a request's ``parameters_yaml``
     overrides. ``frame_id`` is the frame given to Cartesian demonstrations that carry
-    none. Rates are in Hz, durations in seconds.
+    none. Rates are in Hz, durations in seconds. ``controller_action`` names the
+    ``control_msgs/action/FollowJointTrajectory`` server that generalize requests with
+    ``execute`` hand joint-space results to (empty: no hand-off).
     """
 
     model_dir: Path
@@ -74,6 +76,7 @@ class ServiceSettings:
     max_rate: float = 1000.0
     max_duration: float = 600.0
     max_samples: int = 100_000
+    controller_action: str = ""
 
     def __post_init__(self) -> None:
         if self.default_encoder not in ENCODERS:
@@ -189,6 +192,7 @@ class GeneralizeRequest:
     duration: float = 0.0
     rate: float = 0.0
     stream: bool = False
+    execute: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -241,6 +245,7 @@ class GeneralizeResponse:
     message: str
     trajectory: GeneratedTrajectory | None = None
     stream: bool = False
+    execute: bool = False  # hand the trajectory to settings.controller_action (the node does)
 
 
 @dataclass(frozen=True)
@@ -680,16 +685,32 @@ class MotionPrimitivesService:
     def generalize(self, request: GeneralizeRequest) -> GeneralizeResponse:
         def run() -> GeneralizeResponse:
             stored = self.store.get(request.model_id)
-            stream = request.stream
-            if not isinstance(stream, (bool, np.bool_)):
-                raise RequestError(f"stream: expected true or false, got {stream!r}")
+            for name in ("stream", "execute"):
+                if not isinstance(getattr(request, name), (bool, np.bool_)):
+                    raise RequestError(f"{name}: expected true or false, got {getattr(request, name)!r}")
+            if request.execute:
+                self._check_hand_off(stored)
             result = generate(request, stored, self.settings)
             return GeneralizeResponse(True, (
                 f"generated {result.num_samples} samples at {result.rate:g} Hz over {result.t[-1]:.3f} s "
                 f"from {stored.model_id!r}"
-            ), result, bool(stream))
+            ), result, bool(request.stream), bool(request.execute))
 
         return self._guarded("generalize", run, lambda message: GeneralizeResponse(False, message))
+
+    def _check_hand_off(self, stored: StoredModel) -> None:
+        if not self.settings.controller_action:
+            raise RequestError(
+                "execute: this node has no controller_action; set that parameter to a "
+                "control_msgs/action/FollowJointTrajectory server (e.g. "
+                "/joint_trajectory_controller/follow_joint_trajectory), or remap ~/joint_trajectory "
+                "to the controller's joint_trajectory topic"
+            )
+        if stored.metadata.cartesian:
+            raise RequestError(
+                f"execute: model {stored.model_id!r} is Cartesian (x, y, z); the controller hand-off "
+                "takes joint-space models, whose joint names the controller knows"
+            )
 
     def list_models(self) -> list[ModelInfo]:
         return [ModelInfo.of(stored) for stored in self.store.all()]

@@ -152,7 +152,7 @@ def test_generalize_response_covariances_row_major():
     result = cartesian_result(num=4)
     response = store().types[response_type](success=False, message="", path=cv.path_message(factory(), None, 0),
                                              trajectory=cv.joint_trajectory_message(factory(), None, 0),
-                                             covariances=np.zeros(0))
+                                             covariances=np.zeros(0), execution="", execution_error_code=0)
     cv.fill_generalize_response(response, factory(), GeneralizeResponse(True, "ok", result), STAMP)
     decoded = round_trip(response, response_type)
     assert decoded.success and decoded.message == "ok" and decoded.covariances.shape == (4 * 9,)
@@ -190,12 +190,13 @@ def test_read_requests():
     goal = cv.pose_message(factory(), (0.2, 0.3, 0.1), (0.0, 0.0, 0.0, 1.0))
     message = types["motion_primitives_ros/msg/Generalize_Request"](
         model_id="pot", start=pose, goal=goal, start_positions=np.array([1.0, 2.0, 3.0]),
-        goal_positions=np.zeros(0), duration=types[cv.DURATION](sec=1, nanosec=250_000_000), rate=50.0, stream=True)
+        goal_positions=np.zeros(0), duration=types[cv.DURATION](sec=1, nanosec=250_000_000), rate=50.0, stream=True,
+        execute=True)
     request = cv.read_generalize_request(round_trip(message, "motion_primitives_ros/msg/Generalize_Request"))
     assert request.model_id == "pot" and request.start.position == (0.4, 0.0, 0.02)
     assert request.start.orientation == (0.0, 0.0, 0.6, 0.8) and request.goal.position == (0.2, 0.3, 0.1)
     assert request.start_positions == [1.0, 2.0, 3.0] and request.goal_positions == []
-    assert (request.duration, request.rate, request.stream) == (1.25, 50.0, True)
+    assert (request.duration, request.rate, request.stream, request.execute) == (1.25, 50.0, True, True)
     learn = types["motion_primitives_ros/msg/Learn_Request"](
         bag_path="/b.mcap", topics=["/demonstrations"], encoder="dmp", num_kernels=11, model_id="m", action="push",
         participant="p01", demo_ids=["a", "b"], parameters_yaml="{alpha: 2}")
@@ -215,8 +216,9 @@ def test_srv_fields_are_the_public_contract():
         "bag_path", "topics", "encoder", "num_kernels", "model_id", "action", "participant", "demo_ids", "parameters_yaml"]
     assert fields("motion_primitives_ros/msg/Learn_Response") == ["success", "message", "model"]
     assert fields("motion_primitives_ros/msg/Generalize_Request") == [
-        "model_id", "start", "goal", "start_positions", "goal_positions", "duration", "rate", "stream"]
-    assert fields("motion_primitives_ros/msg/Generalize_Response") == ["success", "message", "path", "trajectory", "covariances"]
+        "model_id", "start", "goal", "start_positions", "goal_positions", "duration", "rate", "stream", "execute"]
+    assert fields("motion_primitives_ros/msg/Generalize_Response") == [
+        "success", "message", "path", "trajectory", "covariances", "execution", "execution_error_code"]
     assert fields("motion_primitives_ros/msg/ListModels_Response") == ["models"]
     assert fields("motion_primitives_ros/msg/DeleteModel_Request") == ["model_id"]
     assert fields("motion_primitives_ros/msg/DeleteModel_Response") == ["success", "message"]

@@ -16,6 +16,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Sequence
 
 import pytest
 
@@ -143,7 +144,7 @@ class Client:
 class Harness(Client):
     """The motion_primitives node (own context and namespace) and a client node, one executor."""
 
-    def __init__(self, model_dir) -> None:
+    def __init__(self, model_dir, parameters: Sequence[Parameter] = ()) -> None:
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = None
@@ -154,7 +155,7 @@ class Harness(Client):
             self.node = node_module.MotionPrimitivesNode(
                 context=self.context, namespace=unique_namespace(), parameter_overrides=[
                     Parameter("model_dir", Parameter.Type.STRING, str(model_dir)),
-                    Parameter("default_num_kernels", Parameter.Type.INTEGER, 5),
+                    Parameter("default_num_kernels", Parameter.Type.INTEGER, 5), *parameters,
                 ])
             self.client_node = rclpy.create_node("motion_primitives_test_client", context=self.context)
             self.executor = MultiThreadedExecutor(num_threads=node_module.EXECUTOR_THREADS + 2, context=self.context)

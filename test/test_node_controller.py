@@ -1,0 +1,160 @@
+"""The controller hand-off of the rclpy node, against a fake FollowJointTrajectory action server.
+
+Skipped without ROS 2 as test_node.py is (whose harness it uses); fails instead under ``colcon test``.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from test_node import TIMEOUT, Harness, unique_namespace  # skips without ROS
+
+import rclpy  # noqa: E402
+from control_msgs.action import FollowJointTrajectory  # noqa: E402
+from rclpy.action import ActionServer, GoalResponse  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+
+from motion_primitives_ros.bags import LabeledDemonstration, write_dataset  # noqa: E402
+from motion_primitives_ros.srv import Generalize, Learn  # noqa: E402
+from motion_primitives_ros.synthetic import point_to_point  # noqa: E402
+
+JOINTS = ("shoulder", "elbow", "wrist")
+NS = 1_000_000_000
+
+
+class FakeController:
+    """A FollowJointTrajectory server on its own node: accepts and succeeds, aborts with an error
+    code, or rejects, as ``behaviour`` says; it keeps the goals it was sent."""
+
+    def __init__(self, harness: Harness, action: str) -> None:
+        self.behaviour = "succeed"
+        self.goals: list[FollowJointTrajectory.Goal] = []
+        self.lock = threading.Lock()
+        self.node = rclpy.create_node("fake_controller", context=harness.context, namespace=unique_namespace())
+        self.server = ActionServer(self.node, FollowJointTrajectory, action, execute_callback=self._execute,
+                                   goal_callback=self._on_goal)
+        harness.executor.add_node(self.node)
+
+    def _on_goal(self, goal: FollowJointTrajectory.Goal) -> GoalResponse:
+        with self.lock:
+            self.goals.append(goal)
+        return GoalResponse.REJECT if self.behaviour == "reject" else GoalResponse.ACCEPT
+
+    def _execute(self, goal_handle) -> FollowJointTrajectory.Result:
+        result = FollowJointTrajectory.Result()
+        if self.behaviour == "abort":
+            result.error_code = FollowJointTrajectory.Result.PATH_TOLERANCE_VIOLATED
+            result.error_string = "shoulder left its path tolerance"
+            goal_handle.abort()
+        else:
+            result.error_code = FollowJointTrajectory.Result.SUCCESSFUL
+            goal_handle.succeed()
+        return result
+
+    def close(self) -> None:
+        self.server.destroy()
+        self.node.destroy_node()
+
+
+@pytest.fixture(scope="module")
+def joint_bag(tmp_path_factory):
+    rng = np.random.default_rng(3)
+    demos = [LabeledDemonstration(
+        id=f"j{i}", action="reach", participant="p01", start_label="", target_label="", target_object="",
+        repetition=i + 1, frame_id="", joint_names=JOINTS, stamp_ns=(1_700_000_000 + 5 * i) * NS,
+        trajectory=point_to_point([0.1, -0.5, 1.0], [0.8 + 0.05 * i, -0.2, 0.6], 0.8, lift=0.1, noise=0.0, rng=rng))
+        for i in range(4)]
+    return write_dataset(tmp_path_factory.mktemp("controller_bags") / "joints.mcap", demos, rest=0.5)
+
+
+@pytest.fixture
+def cell(tmp_path, joint_bag):
+    """The node with controller_action pointing at a fake controller, and a joint-space model 'arm'."""
+    action = f"{unique_namespace()}/joint_trajectory_controller/follow_joint_trajectory"
+    harness = Harness(tmp_path / "models", [
+        Parameter("allowed_bag_dirs", Parameter.Type.STRING_ARRAY, [str(joint_bag.parent)]),
+        Parameter("controller_action", Parameter.Type.STRING, action),
+        Parameter("controller_timeout", Parameter.Type.DOUBLE, 5.0)])
+    controller = None
+    try:
+        controller = FakeController(harness, action)
+        learned = harness.call(Learn, "learn", Learn.Request(bag_path=str(joint_bag), encoder="dmp", num_kernels=5,
+                                                             model_id="arm"))
+        assert learned.success, learned.message
+        yield harness, controller
+    finally:
+        if controller is not None:
+            controller.close()
+        harness.close()
+
+
+def execute_request(**fields) -> Generalize.Request:
+    request = Generalize.Request(model_id="arm", start_positions=[0.1, -0.5, 1.0], goal_positions=[0.9, -0.2, 0.6],
+                                 rate=50.0, execute=True)
+    request.duration.sec, request.duration.nanosec = 0, 600_000_000
+    for key, value in fields.items():
+        setattr(request, key, value)
+    return request
+
+
+def test_an_accepted_trajectory_that_succeeds_is_reported_with_the_generated_points(cell):
+    """The controller gets the joint names and every point of the answer, stamped 0 (start at once)."""
+    harness, controller = cell
+    answer = harness.call(Generalize, "generalize", execute_request())
+    assert answer.success, answer.message
+    assert (answer.execution, answer.execution_error_code) == ("succeeded", 0)
+    assert "execution: " in answer.message and "succeeded (error_code 0)" in answer.message
+    (sent,) = controller.goals
+    assert list(sent.trajectory.joint_names) == list(JOINTS)
+    assert len(sent.trajectory.points) == len(answer.trajectory.points) == 31
+    assert (sent.trajectory.header.stamp.sec, sent.trajectory.header.stamp.nanosec) == (0, 0)
+    np.testing.assert_array_equal(sent.trajectory.points[-1].positions, answer.trajectory.points[-1].positions)
+
+
+def test_an_aborted_execution_fails_the_request_with_the_controllers_error(cell):
+    """success false, execution 'aborted', the controller's error code and string in the answer."""
+    harness, controller = cell
+    controller.behaviour = "abort"
+    answer = harness.call(Generalize, "generalize", execute_request())
+    assert not answer.success
+    assert (answer.execution, answer.execution_error_code) == (
+        "aborted", FollowJointTrajectory.Result.PATH_TOLERANCE_VIOLATED)
+    assert "shoulder left its path tolerance" in answer.message
+    assert len(answer.trajectory.points) == 31  # the generated trajectory is still there
+
+
+def test_a_rejected_trajectory_fails_the_request(cell):
+    """success false, execution 'rejected'."""
+    harness, controller = cell
+    controller.behaviour = "reject"
+    answer = harness.call(Generalize, "generalize", execute_request())
+    assert not answer.success and answer.execution == "rejected"
+    assert answer.message.endswith("rejected the trajectory")
+
+
+def test_a_missing_controller_is_a_clear_error_and_the_node_keeps_serving(cell):
+    """With the server gone: 'unavailable' after the wait, a message naming the action; then a plain
+    generalize still works."""
+    harness, controller = cell
+    controller.close()
+    answer = harness.call(Generalize, "generalize", execute_request(), timeout=TIMEOUT)
+    assert not answer.success and answer.execution == "unavailable"
+    assert f"no FollowJointTrajectory server at '{harness.node.service.settings.controller_action}'" in answer.message
+    plain = harness.call(Generalize, "generalize", execute_request(execute=False))
+    assert plain.success and plain.execution == ""
+
+
+def test_execute_needs_a_controller_action_and_a_joint_space_model(tmp_path):
+    """Without controller_action, or for a Cartesian model, execute is refused naming the field."""
+    from test_node import generalize_request, learn_request
+
+    harness = Harness(tmp_path / "models")
+    try:
+        assert harness.call(Learn, "learn", learn_request()).success
+        answer = harness.call(Generalize, "generalize", generalize_request(execute=True))
+        assert not answer.success and answer.message.startswith("execute: this node has no controller_action")
+    finally:
+        harness.close()
