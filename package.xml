@@ -23,6 +23,9 @@
   <depend>builtin_interfaces</depend>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rosidl_runtime_py</exec_depend>
   <exec_depend>rosidl_default_runtime</exec_depend>
@@ -33,6 +36,9 @@
        see README, "Build in a Jazzy workspace". mcap is a test dependency only. -->
 
   <test_depend>ament_cmake_pytest</test_depend>
+  <test_depend>launch_testing_ament_cmake</test_depend>
+  <test_depend>launch_testing</test_depend>
+  <test_depend>launch_testing_ros</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
 

@@ -9,6 +9,10 @@ serializer wants). Every field is passed explicitly, as rosbags' classes have no
 defaults. Messages are read by attribute only (``msg.start.position.x``), which both
 kinds offer with the same names.
 
+RViz markers (:func:`marker_array_message`, published on ``~/markers``): a DELETEALL
+first, then the generated path, its start and goal, and covariance ellipsoids; their
+``ns`` and ``id`` are listed at :data:`MARKER_NAMESPACES`.
+
 Times: ``builtin_interfaces`` ``Time``/``Duration`` are (``sec``, ``nanosec``) with
 ``0 ≤ nanosec < 10⁹``; conversions go through integer nanoseconds.
 """
@@ -38,14 +42,48 @@ PATH = "nav_msgs/msg/Path"
 JOINT_TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
 JOINT_TRAJECTORY_POINT = "trajectory_msgs/msg/JointTrajectoryPoint"
 MODEL_INFO = "motion_primitives_ros/msg/ModelInfo"
+VECTOR3 = "geometry_msgs/msg/Vector3"
+COLOR = "std_msgs/msg/ColorRGBA"
+MARKER = "visualization_msgs/msg/Marker"
+MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
+MESH_FILE = "visualization_msgs/msg/MeshFile"
+COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
+# visualization_msgs/Marker constants (type, action)
+MARKER_SPHERE, MARKER_LINE_STRIP = 2, 4
+MARKER_ADD, MARKER_DELETEALL = 0, 3
+
+#: ``ns`` → what the markers of that namespace are; ids count from 0 within each.
+MARKER_NAMESPACES = {
+    "": "id 0: the DELETEALL that clears the previous result's markers (always the first marker)",
+    "path": "id 0: the generated positions as a LINE_STRIP",
+    "start": "id 0: a SPHERE at the first generated position",
+    "goal": "id 0: a SPHERE at the last generated position",
+    "covariance": "ids 0..n-1 along the path: SPHEREs shaped as the COVARIANCE_SIGMAS ellipsoid of the positions",
+}
+#: ellipsoid half-axes are this many standard deviations (the 2σ ellipsoid holds about 74 % of a 3-D Gaussian)
+COVARIANCE_SIGMAS = 2.0
+#: at most this many ellipsoids, evenly spread over the samples, first and last included
+MAX_ELLIPSOIDS = 20
+PATH_LINE_WIDTH = 0.005  # m
+ENDPOINT_DIAMETER = 0.02  # m
+#: RViz warns about a zero scale; a degenerate axis (pinned boundary, rank-deficient covariance) gets this
+MIN_ELLIPSOID_AXIS = 1e-6  # m
+COLORS = {  # (r, g, b, a)
+    "path": (0.1, 0.4, 1.0, 1.0),
+    "start": (0.1, 0.8, 0.1, 1.0),
+    "goal": (0.9, 0.1, 0.1, 1.0),
+    "covariance": (1.0, 0.6, 0.0, 0.3),
+}
 
 
 @dataclass(frozen=True)
 class MessageFactory:
-    """``lookup(type_name)`` → message class; ``float_array(values)`` → a ``float64[]`` value."""
+    """``lookup(type_name)`` → message class; ``float_array(values)`` → a ``float64[]`` value;
+    ``byte_array(values)`` → a ``uint8[]`` value."""
 
     lookup: Callable[[str], type]
     float_array: Callable[[Sequence[float] | np.ndarray], Any]
+    byte_array: Callable[[bytes], Any] = bytes
 
     def new(self, type_name: str, **fields: Any) -> Any:
         return self.lookup(type_name)(**fields)
@@ -60,6 +98,7 @@ def rosbags_factory(store: Any = None) -> MessageFactory:
     return MessageFactory(
         lookup=lambda name: store.types[name],
         float_array=lambda values: np.array(values, dtype=np.float64).reshape(-1),
+        byte_array=lambda values: np.frombuffer(bytes(values), dtype=np.uint8).copy(),
     )
 
 
@@ -70,6 +109,7 @@ def rclpy_factory() -> MessageFactory:
     return MessageFactory(
         lookup=get_message,
         float_array=lambda values: array.array("d", np.asarray(values, dtype=np.float64).reshape(-1).tolist()),
+        byte_array=bytes,
     )
 
 
@@ -211,6 +251,91 @@ def setpoint_trajectory_message(factory: MessageFactory, result: GeneratedTrajec
     )
 
 
+# ---------------------------------------------------------------------- RViz markers
+def covariance_ellipsoids(covariances: np.ndarray, sigmas: float = COVARIANCE_SIGMAS) -> tuple[np.ndarray, np.ndarray]:
+    """Full axis lengths (M, 3) and orientations (M, 4; x, y, z, w) of the ``sigmas`` ellipsoids
+    of (M, 3, 3) covariances: axis j is ``2·sigmas·sqrt(λ_j)`` along eigenvector j, the
+    orientation the eigenvector frame (made right-handed). Negative eigenvalues from rounding
+    count as 0; every axis is at least :data:`MIN_ELLIPSOID_AXIS`."""
+    from scipy.spatial.transform import Rotation
+
+    covariances = np.asarray(covariances, dtype=np.float64)
+    if covariances.ndim != 3 or covariances.shape[1:] != (3, 3):
+        raise ValueError(f"covariances: expected shape (M, 3, 3), got {covariances.shape}")
+    if covariances.shape[0] == 0:
+        return np.zeros((0, 3)), np.zeros((0, 4))
+    symmetric = 0.5 * (covariances + np.swapaxes(covariances, 1, 2))
+    eigenvalues, eigenvectors = np.linalg.eigh(symmetric)  # columns are the eigenvectors
+    eigenvectors[:, :, 2] *= np.sign(np.linalg.det(eigenvectors))[:, None]  # a rotation, not a reflection
+    axes = np.maximum(2.0 * sigmas * np.sqrt(np.clip(eigenvalues, 0.0, None)), MIN_ELLIPSOID_AXIS)
+    return axes, Rotation.from_matrix(eigenvectors).as_quat()
+
+
+def ellipsoid_indices(num_samples: int, limit: int = MAX_ELLIPSOIDS) -> np.ndarray:
+    """At most ``limit`` sample indices, evenly spread, first and last included."""
+    if num_samples <= 0:
+        return np.zeros(0, dtype=int)
+    return np.unique(np.round(np.linspace(0, num_samples - 1, min(num_samples, limit))).astype(int))
+
+
+def _color(factory: MessageFactory, rgba: Sequence[float]) -> Any:
+    r, g, b, a = (float(v) for v in rgba)
+    return factory.new(COLOR, r=r, g=g, b=b, a=a)
+
+
+def _point(factory: MessageFactory, xyz: Sequence[float]) -> Any:
+    x, y, z = (float(v) for v in xyz)
+    return factory.new(POINT, x=x, y=y, z=z)
+
+
+def _marker(factory: MessageFactory, header: Any, ns: str, marker_id: int, marker_type: int, *,
+            action: int = MARKER_ADD, position: Sequence[float] = (0.0, 0.0, 0.0),
+            orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0), scale: Sequence[float] = (1.0, 1.0, 1.0),
+            rgba: Sequence[float] = (0.0, 0.0, 0.0, 0.0), points: Sequence[Any] = ()) -> Any:
+    sx, sy, sz = (float(v) for v in scale)
+    return factory.new(
+        MARKER, header=header, ns=ns, id=int(marker_id), type=int(marker_type), action=int(action),
+        pose=pose_message(factory, position, orientation), scale=factory.new(VECTOR3, x=sx, y=sy, z=sz),
+        color=_color(factory, rgba), lifetime=factory.new(DURATION, sec=0, nanosec=0), frame_locked=False,
+        points=list(points), colors=[], texture_resource="",
+        texture=factory.new(COMPRESSED_IMAGE, header=header_message(factory, 0, ""), format="",
+                            data=factory.byte_array(b"")),
+        uv_coordinates=[], text="", mesh_resource="",
+        mesh_file=factory.new(MESH_FILE, filename="", data=factory.byte_array(b"")),
+        mesh_use_embedded_materials=False,
+    )
+
+
+def marker_array_message(factory: MessageFactory, result: GeneratedTrajectory | None, stamp_ns: int) -> Any:
+    """``visualization_msgs/MarkerArray`` of a result, in its frame, stamped ``stamp_ns``.
+
+    Always a DELETEALL first, so the previous result's markers vanish; then, for Cartesian
+    results only, the path, start and goal, and — where the result has 3×3 position
+    covariances — up to :data:`MAX_ELLIPSOIDS` ellipsoids (namespaces: :data:`MARKER_NAMESPACES`).
+    """
+    frame = "" if result is None else result.frame_id
+    header = header_message(factory, stamp_ns, frame)
+    markers = [_marker(factory, header, "", 0, MARKER_SPHERE, action=MARKER_DELETEALL)]
+    if result is None or not result.cartesian or result.num_samples == 0:
+        return factory.new(MARKER_ARRAY, markers=markers)
+    positions = np.asarray(result.positions, dtype=np.float64)
+    diameter = (ENDPOINT_DIAMETER,) * 3
+    markers.append(_marker(factory, header, "path", 0, MARKER_LINE_STRIP, scale=(PATH_LINE_WIDTH, 0.0, 0.0),
+                           rgba=COLORS["path"], points=[_point(factory, p) for p in positions]))
+    markers.append(_marker(factory, header, "start", 0, MARKER_SPHERE, position=positions[0], scale=diameter,
+                           rgba=COLORS["start"]))
+    markers.append(_marker(factory, header, "goal", 0, MARKER_SPHERE, position=positions[-1], scale=diameter,
+                           rgba=COLORS["goal"]))
+    covariances = result.covariances
+    if covariances is not None and np.shape(covariances)[1:] == (3, 3) and positions.shape[1] == 3:
+        indices = ellipsoid_indices(result.num_samples)
+        axes, quaternions = covariance_ellipsoids(np.asarray(covariances)[indices])
+        for number, (index, scale, quaternion) in enumerate(zip(indices, axes, quaternions)):
+            markers.append(_marker(factory, header, "covariance", number, MARKER_SPHERE, position=positions[index],
+                                   orientation=quaternion, scale=scale, rgba=COLORS["covariance"]))
+    return factory.new(MARKER_ARRAY, markers=markers)
+
+
 # ---------------------------------------------------------------------- filling responses
 def fill_learn_response(response: Any, factory: MessageFactory, answer: LearnResponse) -> Any:
     response.success = bool(answer.success)
@@ -242,8 +367,10 @@ def fill_delete_response(response: Any, answer: DeleteResponse) -> Any:
 
 
 __all__ = [
-    "MessageFactory", "duration_message", "duration_to_seconds", "fill_delete_response", "fill_generalize_response",
-    "fill_learn_response", "fill_list_models_response", "joint_trajectory_message", "model_info_message",
+    "COVARIANCE_SIGMAS", "MARKER_NAMESPACES", "MAX_ELLIPSOIDS", "MessageFactory", "covariance_ellipsoids",
+    "duration_message", "duration_to_seconds", "fill_delete_response", "fill_generalize_response",
+    "fill_learn_response", "fill_list_models_response", "joint_trajectory_message", "marker_array_message",
+    "model_info_message",
     "path_message", "pose_stamped_message", "read_generalize_request", "read_learn_request", "rclpy_factory",
     "rosbags_factory", "setpoint_trajectory_message", "split_ns", "stamp_to_ns", "time_message",
 ]

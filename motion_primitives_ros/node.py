@@ -14,6 +14,8 @@ A thin shell: parameters → :class:`ServiceSettings`, service requests →
   back) only when a stream of the other kind starts, and a subscriber has to be matched
   before it receives anything (the topic is volatile). Any later generalize request cancels
   a running stream.
+- ``~/markers`` (``visualization_msgs/MarkerArray``), latched like ``~/path`` and published with
+  it: the result for RViz (DELETEALL, path, start/goal, covariance ellipsoids; conversions.py).
 - Concurrency: a ``MultiThreadedExecutor``; learning runs in its own mutually exclusive
   callback group (one fit at a time), generalize / list / delete in a reentrant group, the
   setpoint timer in a third, so a long SEDS or TP-GMM fit never blocks generalize or list.
@@ -44,6 +46,7 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from trajectory_msgs.msg import JointTrajectory
+from visualization_msgs.msg import MarkerArray
 
 from motion_primitives_ros import conversions as cv
 from motion_primitives_ros.encoders import ENCODERS
@@ -110,6 +113,8 @@ class MotionPrimitivesNode(Node):
         self._stream_group = MutuallyExclusiveCallbackGroup()
         self.path_publisher = self.create_publisher(PathMessage, "~/path", LATCHED_QOS)
         self.trajectory_publisher = self.create_publisher(JointTrajectory, "~/joint_trajectory", LATCHED_QOS)
+        # RViz view of every result: a DELETEALL, path, start/goal, covariance ellipsoids (conversions.py)
+        self.markers_publisher = self.create_publisher(MarkerArray, "~/markers", LATCHED_QOS)
         # Guards the stream, the setpoint publisher, the request counters and the latched publishing.
         self._stream_lock = threading.Lock()
         self._stream: _Stream | None = None
@@ -219,6 +224,7 @@ class MotionPrimitivesNode(Node):
                     if answer.trajectory.cartesian:
                         self.path_publisher.publish(response.path)
                     self.trajectory_publisher.publish(response.trajectory)
+                    self.markers_publisher.publish(cv.marker_array_message(self.factory, answer.trajectory, stamp_ns))
                 if answer.stream and number == self._requests:  # not superseded meanwhile
                     self._start_stream_locked(answer.trajectory, stamp_ns)
             return response

@@ -6,6 +6,7 @@ fails on a wrong field name, a missing field or a wrong type.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from functools import lru_cache
 
@@ -146,6 +147,99 @@ def test_setpoints():
     np.testing.assert_array_equal(point.points[0].positions, joint_result().positions[3])
 
 
+# ---------------------------------------------------------------------- RViz markers
+def rotation_matrix(quaternion) -> np.ndarray:
+    """The rotation of a unit quaternion (x, y, z, w), written out (no library shared with the code)."""
+    x, y, z, w = np.asarray(quaternion, dtype=float) / np.linalg.norm(quaternion)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+#: 40° about the unit axis (1, 2, 2)/3: no principal axis lies along a frame axis
+KNOWN_ROTATION = rotation_matrix([*(np.sin(np.radians(20)) * np.array([1, 2, 2]) / 3), np.cos(np.radians(20))])
+KNOWN_COVARIANCE = KNOWN_ROTATION @ np.diag([4.0, 1.0, 0.25]) @ KNOWN_ROTATION.T * 1e-4
+
+
+def markers_by_ns(message) -> dict:
+    grouped = {}
+    for marker in message.markers:
+        grouped.setdefault(marker.ns, []).append(marker)
+    return grouped
+
+
+def test_marker_array_has_deleteall_first_then_path_start_goal_and_bounded_ellipsoids():
+    result = dataclasses.replace(cartesian_result(num=41), covariances=np.tile(KNOWN_COVARIANCE, (41, 1, 1)))
+    message = round_trip(cv.marker_array_message(factory(), result, STAMP), cv.MARKER_ARRAY)
+    first = message.markers[0]
+    assert (first.ns, first.action) == ("", cv.MARKER_DELETEALL)
+    grouped = markers_by_ns(message)
+    assert set(grouped) == set(cv.MARKER_NAMESPACES)
+    assert [len(grouped[ns]) for ns in ("", "path", "start", "goal")] == [1, 1, 1, 1]
+    ellipsoids = grouped["covariance"]
+    assert len(ellipsoids) == cv.MAX_ELLIPSOIDS and [m.id for m in ellipsoids] == list(range(cv.MAX_ELLIPSOIDS))
+    assert {m.header.frame_id for m in message.markers} == {"table"}
+    assert {cv.stamp_to_ns(m.header.stamp) for m in message.markers} == {STAMP}
+    assert all(m.action == cv.MARKER_ADD for m in message.markers[1:])
+    path = grouped["path"][0]
+    assert path.type == cv.MARKER_LINE_STRIP
+    np.testing.assert_array_equal([[p.x, p.y, p.z] for p in path.points], result.positions)
+    start, goal = grouped["start"][0], grouped["goal"][0]
+    assert start.type == goal.type == cv.MARKER_SPHERE
+    position = lambda m: [m.pose.position.x, m.pose.position.y, m.pose.position.z]  # noqa: E731
+    assert position(start) == list(result.positions[0]) and position(goal) == list(result.positions[-1])
+    assert (start.color.r, start.color.g, start.color.b) != (goal.color.r, goal.color.g, goal.color.b)
+    # ellipsoids sit on the path, from its first sample to its last
+    centres = np.array([position(m) for m in ellipsoids])
+    assert all(any(np.array_equal(c, p) for p in result.positions) for c in centres)
+    np.testing.assert_array_equal(centres[[0, -1]], result.positions[[0, -1]])
+
+
+def test_ellipsoid_axes_and_orientation_recover_a_known_covariance():
+    """Scales are 2·k·sqrt(eigenvalues) along the marker's own x, y, z; rotating them back gives Σ."""
+    result = dataclasses.replace(cartesian_result(num=3), covariances=np.tile(KNOWN_COVARIANCE, (3, 1, 1)))
+    message = round_trip(cv.marker_array_message(factory(), result, STAMP), cv.MARKER_ARRAY)
+    ellipsoid = markers_by_ns(message)["covariance"][0]
+    k = cv.COVARIANCE_SIGMAS
+    scale = np.array([ellipsoid.scale.x, ellipsoid.scale.y, ellipsoid.scale.z])
+    np.testing.assert_allclose(np.sort(scale), 2 * k * np.sqrt([0.25e-4, 1e-4, 4e-4]), rtol=1e-9)
+    q = ellipsoid.pose.orientation
+    rotation = rotation_matrix([q.x, q.y, q.z, q.w])
+    assert np.linalg.det(rotation) == pytest.approx(1.0)
+    np.testing.assert_allclose(rotation @ np.diag((scale / (2 * k)) ** 2) @ rotation.T, KNOWN_COVARIANCE, atol=1e-15)
+    # the marker's x axis carries the smallest scale, along the rotated third frame axis (up to sign)
+    longest, smallest = int(np.argmax(scale)), int(np.argmin(scale))
+    assert abs(rotation[:, smallest] @ KNOWN_ROTATION[:, 2]) == pytest.approx(1.0)
+    assert abs(rotation[:, longest] @ KNOWN_ROTATION[:, 0]) == pytest.approx(1.0)
+
+
+def test_covariance_ellipsoids_is_vectorized_and_degenerate_axes_stay_visible():
+    covariances = np.stack([KNOWN_COVARIANCE, np.diag([9.0, 0.0, -1e-20]), np.eye(3) * 0.01])
+    axes, quaternions = cv.covariance_ellipsoids(covariances, sigmas=1.0)
+    assert axes.shape == (3, 3) and quaternions.shape == (3, 4)
+    np.testing.assert_allclose(np.linalg.norm(quaternions, axis=1), 1.0)
+    np.testing.assert_allclose(np.sort(axes[1]), [cv.MIN_ELLIPSOID_AXIS, cv.MIN_ELLIPSOID_AXIS, 6.0])
+    np.testing.assert_allclose(axes[2], [0.2, 0.2, 0.2])
+    np.testing.assert_allclose(np.sort(axes[0]), 2 * np.sqrt([0.25e-4, 1e-4, 4e-4]))
+    with pytest.raises(ValueError, match="covariances"):
+        cv.covariance_ellipsoids(np.zeros((2, 2, 2)))
+
+
+@pytest.mark.parametrize("num", [1, 2, 19, 20, 21, 1000])
+def test_ellipsoid_indices_are_bounded_spread_and_keep_the_ends(num):
+    indices = cv.ellipsoid_indices(num)
+    assert len(indices) == min(num, cv.MAX_ELLIPSOIDS)
+    assert indices[0] == 0 and indices[-1] == num - 1 and np.all(np.diff(indices) > 0)
+
+
+def test_no_ellipsoids_without_covariance_and_only_deleteall_for_joint_space_or_failure():
+    plain = round_trip(cv.marker_array_message(factory(), cartesian_result(covariances=False), STAMP), cv.MARKER_ARRAY)
+    assert [m.ns for m in plain.markers] == ["", "path", "start", "goal"]
+    for result in (joint_result(), None):
+        cleared = round_trip(cv.marker_array_message(factory(), result, STAMP), cv.MARKER_ARRAY)
+        assert [(m.ns, m.action) for m in cleared.markers] == [("", cv.MARKER_DELETEALL)]
+
+
 # ---------------------------------------------------------------------- responses and requests
 def test_generalize_response_covariances_row_major():
     response_type = "motion_primitives_ros/msg/Generalize_Response"
@@ -206,8 +300,6 @@ def test_read_requests():
 
 
 def test_srv_fields_are_the_public_contract():
-    import dataclasses
-
     def fields(name):
         return [f.name for f in dataclasses.fields(store().types[name]) if not f.name.startswith("__")]
 
@@ -227,3 +319,12 @@ def test_rclpy_factory_makes_typed_float_arrays():
     made = cv.rclpy_factory()
     values = made.float_array(np.array([1.0, 2.0]))
     assert values.typecode == "d" and list(values) == [1.0, 2.0]
+
+
+def test_marker_array_builds_with_rclpy_classes():
+    """rclpy's setters accept every field the factory gives (uint8[] included)."""
+    pytest.importorskip("rosidl_runtime_py")
+    result = dataclasses.replace(cartesian_result(num=5), covariances=np.tile(KNOWN_COVARIANCE, (5, 1, 1)))
+    message = cv.marker_array_message(cv.rclpy_factory(), result, STAMP)
+    assert type(message).__module__.startswith("visualization_msgs")
+    assert [m.ns for m in message.markers] == ["", "path", "start", "goal"] + ["covariance"] * 5
