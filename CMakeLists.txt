@@ -29,7 +29,7 @@ install(DIRECTORY motion_primitives_ros/
 install(PROGRAMS scripts/motion-primitives scripts/motion_primitives_node
   DESTINATION lib/${PROJECT_NAME})
 
-install(DIRECTORY config bags msg srv DESTINATION share/${PROJECT_NAME})
+install(DIRECTORY config bags launch msg srv DESTINATION share/${PROJECT_NAME})
 
 if(BUILD_TESTING)
   # `colcon test` runs the rclpy node tests against the built interfaces, and the
@@ -38,6 +38,10 @@ if(BUILD_TESTING)
   ament_add_pytest_test(test_node test/test_node.py TIMEOUT 300)
   ament_add_pytest_test(test_service test/test_service.py TIMEOUT 300)
   ament_add_pytest_test(test_conversions test/test_conversions.py TIMEOUT 120)
+  ament_add_pytest_test(test_rviz_config test/test_rviz_config.py TIMEOUT 60)
+  # launch/motion_primitives.launch.py started by launch_testing, its services called for real
+  find_package(launch_testing_ament_cmake REQUIRED)
+  add_launch_test(test/test_launch.py TIMEOUT 180)
 endif()
 
 ament_export_dependencies(rosidl_default_runtime)

@@ -38,6 +38,7 @@ from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.signals import uninstall_signal_handlers  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
+from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from motion_primitives_ros import node as node_module  # noqa: E402
 from motion_primitives_ros.resources import bags_dir, config_dir  # noqa: E402
@@ -272,6 +273,46 @@ def test_learn_generalize_list_delete_and_latched_topics(harness):
     assert harness.call(ListModels, "list_models", ListModels.Request()).models == []
     again = harness.call(DeleteModel, "delete_model", DeleteModel.Request(model_id="pot_dmp"))
     assert not again.success  # a failure after a success: logged at another severity, node keeps serving
+
+
+def test_latched_markers_follow_each_result(harness):
+    """~/markers reaches a late subscriber: path, start, goal and 20 ellipsoids for ProMP, none for DMP."""
+    learned = harness.call(Learn, "learn", learn_request(encoder="promp", model_id="pot_promp"))
+    assert learned.success, learned.message
+    answer = harness.call(Generalize, "generalize", generalize_request(model_id="pot_promp"))
+    assert answer.success and len(answer.covariances) == 41 * 9, answer.message
+    markers = harness.subscribe(MarkerArray, "markers", node_module.LATCHED_QOS)
+    wait_for(lambda: markers, what="the latched markers")
+    first = markers[-1].markers
+    assert (first[0].ns, first[0].action) == ("", Marker.DELETEALL)
+    assert [m.ns for m in first[1:4]] == ["path", "start", "goal"] and len(first[1].points) == 41
+    ellipsoids = [m for m in first if m.ns == "covariance"]
+    assert len(ellipsoids) == 20 and all(m.type == Marker.SPHERE for m in ellipsoids)
+    assert {m.header.frame_id for m in first} == {"table"}
+    assert stamp_ns(first[0].header.stamp) == stamp_ns(answer.path.header.stamp)
+    goal = first[3].pose.position
+    assert (goal.x, goal.y, goal.z) == pytest.approx((0.20, 0.30, 0.10), abs=1e-3)
+
+    assert harness.call(Learn, "learn", learn_request()).success
+    assert harness.call(Generalize, "generalize", generalize_request()).success  # DMP: no covariance
+    wait_for(lambda: len(markers) >= 2, what="the second marker array")
+    assert [m.ns for m in markers[-1].markers] == ["", "path", "start", "goal"]
+
+
+def test_the_rviz_config_topics_are_published_by_the_node_with_the_display_types(harness):
+    """Every topic config/motion_primitives.rviz shows is one the node publishes, of the display's type."""
+    import yaml
+
+    config = yaml.safe_load((config_dir() / "motion_primitives.rviz").read_text(encoding="utf-8"))
+    display_types = {"rviz_default_plugins/Path": "nav_msgs/msg/Path",
+                     "rviz_default_plugins/MarkerArray": "visualization_msgs/msg/MarkerArray",
+                     "rviz_default_plugins/Pose": "geometry_msgs/msg/PoseStamped"}
+    wanted = {display["Topic"]["Value"].replace("/motion_primitives", harness.server, 1): display_types[display["Class"]]
+              for display in config["Visualization Manager"]["Displays"] if "Topic" in display}
+    assert len(wanted) == 3
+    published = dict(harness.node.get_publisher_names_and_types_by_node("motion_primitives", harness.server.rsplit("/", 1)[0]))
+    for topic, type_name in wanted.items():
+        assert type_name in published.get(topic, []), (topic, published)
 
 
 def test_bad_requests_answer_with_the_field_and_the_node_keeps_serving(harness):
