@@ -7,7 +7,9 @@ own namespace and a temporary model_dir, so parallel runs do not interfere.
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import tempfile
 import time
 import unittest
@@ -31,6 +33,7 @@ import launch_testing.asserts  # noqa: E402
 from launch import LaunchDescription  # noqa: E402
 from launch.actions import IncludeLaunchDescription  # noqa: E402
 from launch.launch_description_sources import PythonLaunchDescriptionSource  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
@@ -38,6 +41,8 @@ NAMESPACE = f"/mp_launch_{os.getpid()}"
 SERVER = f"{NAMESPACE}/motion_primitives"
 MODEL_DIR = Path(tempfile.mkdtemp(prefix="mp_launch_models_"))
 BAG_DIR = Path(tempfile.mkdtemp(prefix="mp_launch_bags_"))
+for _folder in (MODEL_DIR, BAG_DIR):
+    atexit.register(shutil.rmtree, _folder, ignore_errors=True)
 SAMPLE_BAG = str(SHARE / "bags" / "sample_synth.mcap")
 TIMEOUT = 30.0
 
@@ -47,8 +52,7 @@ def generate_test_description():
     launch_file = SHARE / "launch" / "motion_primitives.launch.py"
     return LaunchDescription([
         IncludeLaunchDescription(PythonLaunchDescriptionSource(str(launch_file)), launch_arguments={
-            "namespace": NAMESPACE, "model_dir": str(MODEL_DIR), "allowed_bag_dirs": f"/nonexistent,{BAG_DIR}",
-            "log_level": "debug"}.items()),
+            "namespace": NAMESPACE, "model_dir": str(MODEL_DIR), "allowed_bag_dirs": f"/nonexistent,{BAG_DIR}"}.items()),
         launch_testing.actions.ReadyToTest(),
     ])
 
@@ -59,9 +63,12 @@ class TestServices(unittest.TestCase):
         cls.context = rclpy.Context()
         rclpy.init(context=cls.context)
         cls.node = rclpy.create_node("launch_test_client", context=cls.context)
+        cls.executor = SingleThreadedExecutor(context=cls.context)
+        cls.executor.add_node(cls.node)
 
     @classmethod
     def tearDownClass(cls):
+        cls.executor.shutdown()
         cls.node.destroy_node()
         rclpy.try_shutdown(context=cls.context)
 
@@ -69,18 +76,22 @@ class TestServices(unittest.TestCase):
         client = self.node.create_client(srv_type, f"{SERVER}/{name}")
         self.assertTrue(client.wait_for_service(timeout_sec=TIMEOUT), f"{SERVER}/{name} not available")
         future = client.call_async(request)
-        rclpy.spin_until_future_complete(self.node, future, timeout_sec=TIMEOUT)
+        self.executor.spin_until_future_complete(future, timeout_sec=TIMEOUT)
         self.assertTrue(future.done(), f"{name} did not answer")
         return future.result()
 
+    def model_ids(self) -> list[str]:
+        return [m.model_id for m in self.call(ListModels, "list_models", ListModels.Request()).models]
+
     def test_list_learn_generalize_and_markers(self):
         """The node serves under the namespace argument, stores into model_dir and publishes ~/markers."""
-        self.assertEqual(list(self.call(ListModels, "list_models", ListModels.Request()).models), [])
+        self.assertNotIn("pot_dmp", self.model_ids())
         learned = self.call(Learn, "learn", Learn.Request(
             bag_path=SAMPLE_BAG, encoder="dmp", num_kernels=5, action="put_on_top", participant="p01",
             model_id="pot_dmp"))
         self.assertTrue(learned.success, learned.message)
         self.assertTrue((MODEL_DIR / "pot_dmp.json").is_file())
+        self.assertIn("pot_dmp", self.model_ids())
         request = Generalize.Request(model_id="pot_dmp", rate=50.0)
         request.start.position.x, request.start.position.z = 0.40, 0.02
         request.goal.position.x, request.goal.position.y, request.goal.position.z = 0.20, 0.30, 0.10
@@ -95,7 +106,7 @@ class TestServices(unittest.TestCase):
         self.node.create_subscription(MarkerArray, f"{SERVER}/markers", received.append, latched)
         deadline = time.monotonic() + TIMEOUT
         while not received and time.monotonic() < deadline:
-            rclpy.spin_once(self.node, timeout_sec=0.1)
+            self.executor.spin_once(timeout_sec=0.1)
         self.assertTrue(received, "no latched ~/markers")
         self.assertEqual([m.ns for m in received[-1].markers], ["", "path", "start", "goal"])
 

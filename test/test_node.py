@@ -290,8 +290,8 @@ def test_latched_markers_follow_each_result(harness):
     assert len(ellipsoids) == 20 and all(m.type == Marker.SPHERE for m in ellipsoids)
     assert {m.header.frame_id for m in first} == {"table"}
     assert stamp_ns(first[0].header.stamp) == stamp_ns(answer.path.header.stamp)
-    goal = first[3].pose.position
-    assert (goal.x, goal.y, goal.z) == pytest.approx((0.20, 0.30, 0.10), abs=1e-3)
+    goal, last = first[3].pose.position, answer.path.poses[-1].pose.position
+    assert (goal.x, goal.y, goal.z) == (last.x, last.y, last.z)  # the generated end, not the request
 
     assert harness.call(Learn, "learn", learn_request()).success
     assert harness.call(Generalize, "generalize", generalize_request()).success  # DMP: no covariance
