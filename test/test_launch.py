@@ -1,7 +1,7 @@
 """launch/motion_primitives.launch.py, for real: the node it starts serves and honours its arguments.
 
 Run by ``colcon test`` (``add_launch_test`` in CMakeLists.txt) against the installed package;
-skipped by a plain pytest run without ROS 2 or without the package built. The node gets its
+skipped by a plain pytest run without ROS 2 or without the package built and sourced. The node gets its
 own namespace and a temporary model_dir, so parallel runs do not interfere.
 """
 
@@ -25,8 +25,12 @@ from ament_index_python.packages import PackageNotFoundError, get_package_share_
 try:
     SHARE = Path(get_package_share_directory("motion_primitives_ros"))
     from motion_primitives_ros.srv import Generalize, Learn, ListModels  # noqa: E402
+    UNAVAILABLE = ""
 except (PackageNotFoundError, ImportError) as exc:
-    pytest.skip(f"motion_primitives_ros is not built and sourced ({exc})", allow_module_level=True)
+    SHARE, UNAVAILABLE = Path(), f"motion_primitives_ros is not built and sourced ({exc})"
+# Marked, not pytest.skip(allow_module_level=True): launch_testing's pytest plugin imports each
+# test module while collecting, and a skip raised there skips every other module too.
+pytestmark = pytest.mark.skipif(bool(UNAVAILABLE), reason=UNAVAILABLE)
 
 import launch_testing.actions  # noqa: E402
 import launch_testing.asserts  # noqa: E402
@@ -47,7 +51,6 @@ SAMPLE_BAG = str(SHARE / "bags" / "sample_synth.mcap")
 TIMEOUT = 30.0
 
 
-@pytest.mark.launch_test
 def generate_test_description():
     launch_file = SHARE / "launch" / "motion_primitives.launch.py"
     return LaunchDescription([
@@ -55,6 +58,10 @@ def generate_test_description():
             "namespace": NAMESPACE, "model_dir": str(MODEL_DIR), "allowed_bag_dirs": f"/nonexistent,{BAG_DIR}"}.items()),
         launch_testing.actions.ReadyToTest(),
     ])
+
+
+if not UNAVAILABLE:  # a launch test for launch_testing's pytest plugin only where it can run
+    generate_test_description = pytest.mark.launch_test(generate_test_description)
 
 
 class TestServices(unittest.TestCase):
