@@ -329,6 +329,7 @@ def marker_array_message(factory: MessageFactory, result: GeneratedTrajectory | 
     covariances = result.covariances
     if covariances is not None and np.shape(covariances)[1:] == (3, 3) and positions.shape[1] == 3:
         indices = ellipsoid_indices(result.num_samples)
+        indices = indices[np.isfinite(np.asarray(covariances)[indices]).all(axis=(1, 2))]  # never raise over a NaN
         axes, quaternions = covariance_ellipsoids(np.asarray(covariances)[indices])
         for number, (index, scale, quaternion) in enumerate(zip(indices, axes, quaternions)):
             markers.append(_marker(factory, header, "covariance", number, MARKER_SPHERE, position=positions[index],
@@ -368,9 +369,9 @@ def fill_delete_response(response: Any, answer: DeleteResponse) -> Any:
 
 __all__ = [
     "COVARIANCE_SIGMAS", "MARKER_NAMESPACES", "MAX_ELLIPSOIDS", "MessageFactory", "covariance_ellipsoids",
-    "duration_message", "duration_to_seconds", "fill_delete_response", "fill_generalize_response",
-    "fill_learn_response", "fill_list_models_response", "joint_trajectory_message", "marker_array_message",
-    "model_info_message",
-    "path_message", "pose_stamped_message", "read_generalize_request", "read_learn_request", "rclpy_factory",
-    "rosbags_factory", "setpoint_trajectory_message", "split_ns", "stamp_to_ns", "time_message",
+    "duration_message", "duration_to_seconds", "ellipsoid_indices", "fill_delete_response",
+    "fill_generalize_response", "fill_learn_response", "fill_list_models_response", "joint_trajectory_message",
+    "marker_array_message", "model_info_message", "path_message", "pose_stamped_message", "read_generalize_request",
+    "read_learn_request", "rclpy_factory", "rosbags_factory", "setpoint_trajectory_message", "split_ns",
+    "stamp_to_ns", "time_message",
 ]

@@ -169,6 +169,7 @@ def markers_by_ns(message) -> dict:
 
 
 def test_marker_array_has_deleteall_first_then_path_start_goal_and_bounded_ellipsoids():
+    """One DELETEALL, then path, start, goal and MAX_ELLIPSOIDS ellipsoids on the path, all in the result's frame."""
     result = dataclasses.replace(cartesian_result(num=41), covariances=np.tile(KNOWN_COVARIANCE, (41, 1, 1)))
     message = round_trip(cv.marker_array_message(factory(), result, STAMP), cv.MARKER_ARRAY)
     first = message.markers[0]
@@ -214,6 +215,7 @@ def test_ellipsoid_axes_and_orientation_recover_a_known_covariance():
 
 
 def test_covariance_ellipsoids_is_vectorized_and_degenerate_axes_stay_visible():
+    """Each covariance of a stack gets its own axes; zero and rounding-negative eigenvalues give the minimum axis."""
     covariances = np.stack([KNOWN_COVARIANCE, np.diag([9.0, 0.0, -1e-20]), np.eye(3) * 0.01])
     axes, quaternions = cv.covariance_ellipsoids(covariances, sigmas=1.0)
     assert axes.shape == (3, 3) and quaternions.shape == (3, 4)
@@ -227,14 +229,21 @@ def test_covariance_ellipsoids_is_vectorized_and_degenerate_axes_stay_visible():
 
 @pytest.mark.parametrize("num", [1, 2, 19, 20, 21, 1000])
 def test_ellipsoid_indices_are_bounded_spread_and_keep_the_ends(num):
+    """At most MAX_ELLIPSOIDS distinct increasing indices, from the first sample to the last."""
     indices = cv.ellipsoid_indices(num)
     assert len(indices) == min(num, cv.MAX_ELLIPSOIDS)
     assert indices[0] == 0 and indices[-1] == num - 1 and np.all(np.diff(indices) > 0)
 
 
 def test_no_ellipsoids_without_covariance_and_only_deleteall_for_joint_space_or_failure():
+    """No ellipsoid without a (finite) covariance; joint-space results and failures only clear the old markers."""
     plain = round_trip(cv.marker_array_message(factory(), cartesian_result(covariances=False), STAMP), cv.MARKER_ARRAY)
     assert [m.ns for m in plain.markers] == ["", "path", "start", "goal"]
+    covariances = np.tile(KNOWN_COVARIANCE, (3, 1, 1))
+    covariances[1, 0, 0] = np.nan
+    partial = dataclasses.replace(cartesian_result(num=3), covariances=covariances)
+    message = round_trip(cv.marker_array_message(factory(), partial, STAMP), cv.MARKER_ARRAY)
+    assert [m.id for m in message.markers if m.ns == "covariance"] == [0, 1]  # the NaN one left out
     for result in (joint_result(), None):
         cleared = round_trip(cv.marker_array_message(factory(), result, STAMP), cv.MARKER_ARRAY)
         assert [(m.ns, m.action) for m in cleared.markers] == [("", cv.MARKER_DELETEALL)]

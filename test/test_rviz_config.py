@@ -41,12 +41,14 @@ def node_publishers() -> dict:
 
 
 def test_the_config_shows_path_markers_and_setpoint_of_the_default_namespace_in_world():
+    """Fixed frame world; exactly the node's ~/path, ~/markers and ~/setpoint under /motion_primitives."""
     assert config()["Visualization Manager"]["Global Options"]["Fixed Frame"] == "world"
     assert set(topic_displays()) == {"/motion_primitives/path", "/motion_primitives/markers",
                                      "/motion_primitives/setpoint"}
 
 
 def test_every_topic_shown_is_published_by_the_node_with_the_display_type():
+    """A renamed topic or a display of the wrong type in either file fails here."""
     published = node_publishers()
     assert {"/motion_primitives/path", "/motion_primitives/markers"} <= set(published)
     for topic, display in topic_displays().items():
@@ -65,5 +67,6 @@ def test_latched_topics_are_subscribed_transient_local_and_the_stream_volatile()
 
 
 def test_the_marker_display_lists_every_marker_namespace():
+    """The MarkerArray display enables every namespace the node publishes (the DELETEALL's empty one aside)."""
     namespaces = topic_displays()["/motion_primitives/markers"]["Namespaces"]
     assert set(namespaces) == set(cv.MARKER_NAMESPACES) - {""} and all(namespaces.values())
