@@ -31,11 +31,7 @@ install(DIRECTORY motion_primitives_ros/
 install(PROGRAMS scripts/motion-primitives scripts/motion_primitives_node
   DESTINATION lib/${PROJECT_NAME})
 
-<<<<<<< HEAD
-install(DIRECTORY config bags msg srv action DESTINATION share/${PROJECT_NAME})
-=======
-install(DIRECTORY config bags launch msg srv DESTINATION share/${PROJECT_NAME})
->>>>>>> issue22v
+install(DIRECTORY config bags launch msg srv action DESTINATION share/${PROJECT_NAME})
 
 if(BUILD_TESTING)
   # `colcon test` runs the rclpy node tests against the built interfaces, and the
@@ -45,6 +41,8 @@ if(BUILD_TESTING)
   ament_add_pytest_test(test_node test/test_node.py TIMEOUT 300
     ENV MOTION_PRIMITIVES_REQUIRE_ROS=1)
   ament_add_pytest_test(test_node_action test/test_node_action.py TIMEOUT 300
+    ENV MOTION_PRIMITIVES_REQUIRE_ROS=1)
+  ament_add_pytest_test(test_node_controller test/test_node_controller.py TIMEOUT 300
     ENV MOTION_PRIMITIVES_REQUIRE_ROS=1)
   ament_add_pytest_test(test_learn_progress test/test_learn_progress.py TIMEOUT 120)
   ament_add_pytest_test(test_service test/test_service.py TIMEOUT 300)

@@ -17,7 +17,8 @@ A thin shell: parameters → :class:`ServiceSettings`, service requests →
   back) only when a stream of the other kind starts, and a subscriber has to be matched
   before it receives anything (the topic is volatile). Any later generalize request cancels
   a running stream.
-<<<<<<< HEAD
+- ``~/markers`` (``visualization_msgs/MarkerArray``), latched like ``~/path`` and published with
+  it: the result for RViz (DELETEALL, path, start/goal, covariance ellipsoids; conversions.py).
 - Controller hand-off: with the ``controller_action`` parameter set, a generalize request with
   ``execute`` sends a joint-space result to that ``control_msgs/action/FollowJointTrajectory``
   server (ros2_control's joint_trajectory_controller) and answers once the controller reports
@@ -29,13 +30,6 @@ A thin shell: parameters → :class:`ServiceSettings`, service requests →
   ``server_queue_goals.py``, without holding an executor thread), generalize / list / delete
   in a reentrant group, the setpoint timer in a third, so a long SEDS or TP-GMM fit never
   blocks generalize or list.
-=======
-- ``~/markers`` (``visualization_msgs/MarkerArray``), latched like ``~/path`` and published with
-  it: the result for RViz (DELETEALL, path, start/goal, covariance ellipsoids; conversions.py).
-- Concurrency: a ``MultiThreadedExecutor``; learning runs in its own mutually exclusive
-  callback group (one fit at a time), generalize / list / delete in a reentrant group, the
-  setpoint timer in a third, so a long SEDS or TP-GMM fit never blocks generalize or list.
->>>>>>> issue22v
   The setpoint timer is created once and only ever cancelled from its own callback: rclpy's
   executor raises out of ``spin`` when another thread cancels or destroys a timer it is
   about to run (ros2/rclpy#1485, #1355), so other callbacks only change the stream state
