@@ -30,6 +30,7 @@ class FakeController:
     code, or rejects, as ``behaviour`` says; it keeps the goals it was sent."""
 
     def __init__(self, harness: Harness, action: str) -> None:
+        self.harness = harness
         self.behaviour = "succeed"
         self.goals: list[FollowJointTrajectory.Goal] = []
         self.lock = threading.Lock()
@@ -55,8 +56,12 @@ class FakeController:
         return result
 
     def close(self) -> None:
+        if self.node is None:
+            return
+        self.harness.executor.remove_node(self.node)
         self.server.destroy()
         self.node.destroy_node()
+        self.node = None
 
 
 @pytest.fixture(scope="module")
