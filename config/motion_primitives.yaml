@@ -21,6 +21,11 @@
     max_rate: 1000.0        # Hz
     max_duration: 600.0     # s
     max_samples: 100000
+    # generalize with execute: the control_msgs/action/FollowJointTrajectory server joint-space
+    # results go to (e.g. /joint_trajectory_controller/follow_joint_trajectory; "" = none), and
+    # how long past the movement's duration to wait for its result
+    controller_action: ""
+    controller_timeout: 10.0  # s
     # default hyperparameters per encoder: each a *string* holding a YAML mapping, e.g.
     #   dmp: "{exact_boundaries: true}"   (a nested mapping here would become undeclared
     #   parameters hyperparameters.seds.* and be ignored); a request's parameters_yaml overrides them

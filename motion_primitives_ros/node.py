@@ -198,7 +198,7 @@ class MotionPrimitivesNode(Node):
         controller_action = self.declare_parameter("controller_action", "", _descriptor(
             "control_msgs/action/FollowJointTrajectory server that generalize requests with execute send "
             "joint-space results to, e.g. /joint_trajectory_controller/follow_joint_trajectory; empty = none")).value
-        self._controller_timeout = self.declare_parameter("controller_timeout", 10.0, _descriptor(
+        controller_timeout = self.declare_parameter("controller_timeout", 10.0, _descriptor(
             "how long past the movement's duration an execute waits for the controller's result (s)",
             floats=(0.0, 3600.0))).value
         hyperparameters = {}
@@ -212,7 +212,7 @@ class MotionPrimitivesNode(Node):
             default_encoder=default_encoder, default_num_kernels=int(default_kernels),
             hyperparameters=hyperparameters, frame_id=frame_id, default_rate=float(default_rate),
             max_rate=float(max_rate), max_duration=float(max_duration), max_samples=int(max_samples),
-            controller_action=controller_action.strip(),
+            controller_action=controller_action.strip(), controller_timeout=float(controller_timeout),
         )
 
     # ------------------------------------------------------------------ services
@@ -359,7 +359,7 @@ class MotionPrimitivesNode(Node):
                 execution, why = "rejected", f"{name!r} rejected the trajectory"
                 if handle.accepted:
                     finished = handle.get_result_async()
-                    limit = duration_s + self._controller_timeout
+                    limit = duration_s + self.service.settings.controller_timeout
                     execution, why = "timed_out", f"{name!r} reported no result within {limit:.3g} s; goal cancelled"
                     if _wait(finished, limit):
                         outcome = finished.result()

@@ -63,7 +63,8 @@ class ServiceSettings:
     overrides. ``frame_id`` is the frame given to Cartesian demonstrations that carry
     none. Rates are in Hz, durations in seconds. ``controller_action`` names the
     ``control_msgs/action/FollowJointTrajectory`` server that generalize requests with
-    ``execute`` hand joint-space results to (empty: no hand-off).
+    ``execute`` hand joint-space results to (empty: no hand-off); such a request waits for the
+    controller's result up to the movement's duration plus ``controller_timeout`` seconds.
     """
 
     model_dir: Path
@@ -77,6 +78,7 @@ class ServiceSettings:
     max_duration: float = 600.0
     max_samples: int = 100_000
     controller_action: str = ""
+    controller_timeout: float = 10.0
 
     def __post_init__(self) -> None:
         if self.default_encoder not in ENCODERS:
@@ -92,6 +94,8 @@ class ServiceSettings:
             raise RequestError(f"max_duration: {self.max_duration!r} must be a positive duration in seconds")
         if self.max_samples < 2:
             raise RequestError(f"max_samples: {self.max_samples!r} must be at least 2")
+        if not (math.isfinite(self.controller_timeout) and self.controller_timeout >= 0):
+            raise RequestError(f"controller_timeout: {self.controller_timeout!r} must be a duration of 0 s or more")
 
     def bag_roots(self) -> list[Path] | None:
         """The resolved folders bags may come from (None: anywhere)."""

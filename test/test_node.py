@@ -384,12 +384,12 @@ def test_a_long_learn_does_not_block_list_or_generalize(harness):
     learning_now = []
     original = harness.node.service.learn
 
-    def blocked_learn(request):  # a learn that lasts until the test releases it
+    def blocked_learn(request, progress=None):  # a learn that lasts until the test releases it
         learning_now.append(request.model_id)
         entered.release()
         try:
             assert release.wait(TIMEOUT)
-            return original(request)
+            return original(request, progress)
         finally:
             learning_now.remove(request.model_id)
 
