@@ -44,6 +44,9 @@ if(BUILD_TESTING)
     ENV MOTION_PRIMITIVES_REQUIRE_ROS=1)
   ament_add_pytest_test(test_node_controller test/test_node_controller.py TIMEOUT 300
     ENV MOTION_PRIMITIVES_REQUIRE_ROS=1)
+  # the README's ROS 2 commands, run as written with ros2 run / service call / action / topic echo
+  ament_add_pytest_test(test_readme_ros2 test/test_readme_ros2.py TIMEOUT 600
+    ENV MOTION_PRIMITIVES_REQUIRE_ROS=1)
   ament_add_pytest_test(test_learn_progress test/test_learn_progress.py TIMEOUT 120)
   ament_add_pytest_test(test_service test/test_service.py TIMEOUT 300)
   ament_add_pytest_test(test_conversions test/test_conversions.py TIMEOUT 120)
