@@ -35,7 +35,17 @@ CARTESIAN_AXES = ("x", "y", "z")
 
 
 class BagError(ValueError):
-    """A bag cannot be read or written as asked; the message names path, topic and type."""
+    """A bag cannot be read or written as asked; the message names path, topic and type.
+
+    ``field`` names what the caller should change: ``"bag_path"`` (the file itself, the
+    default), ``"topics"``, ``"demo_ids"``, ``"selection"`` (action / participant) or
+    ``"segmentation.<key>"`` (a segmentation option), so that a service can blame the
+    right request field without reading the message.
+    """
+
+    def __init__(self, message: str, *, field: str = "bag_path") -> None:
+        super().__init__(message)
+        self.field = field
 
 
 @dataclass(frozen=True, eq=False)

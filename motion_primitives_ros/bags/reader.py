@@ -24,7 +24,9 @@ from typing import Any
 
 import numpy as np
 
+from ..bounded import brief, clip
 from ..trajectory import Trajectory, TrajectoryError
+from .files import staged_bag
 from .cdr import StampedPointLayout, stamped_point_layout
 from .model import (
     DEMONSTRATION, JOINT_STATE, POSE_STAMPED, STREAM_TYPES, SUPPORTED_TYPES, BagError,
@@ -44,33 +46,32 @@ def _progress(total: int, enabled: bool, description: str):
 
 
 @contextmanager
-def open_bag(path: str | Path) -> Iterator[Any]:
-    """An open rosbags ``AnyReader`` for ``path``, with every failure as a :class:`BagError`."""
-    from rosbags.highlevel import AnyReader, AnyReaderError
+def open_bag(path: str | Path, allowed: Sequence[Path] | None = None) -> Iterator[Any]:
+    """An open rosbags ``AnyReader`` for ``path``, with every failure as a :class:`BagError`.
+
+    Every file the read touches is checked and opened by :func:`.files.staged_bag`:
+    regular files inside ``allowed`` (resolved folders; None: anywhere), by descriptor.
+    """
+    from rosbags.highlevel import AnyReader
 
     path = Path(path)
-    if not path.exists():
-        raise BagError(f"{path}: no such file or folder")
-    if path.is_dir() and not (path / "metadata.yaml").is_file():
-        raise BagError(f"{path}: not a bag (a rosbag2 folder has a metadata.yaml)")
-    if path.is_file() and path.suffix not in (".mcap", ".db3"):
-        raise BagError(f"{path}: not a bag (expected a rosbag2 folder, a .mcap or a .db3 file)")
-    try:
-        reader = AnyReader([path], default_typestore=typestore())
-        reader.open()
-    except BagError:
-        raise
-    except (AnyReaderError, Exception) as exc:  # rosbags raises many kinds on damaged files
-        raise BagError(f"{path}: corrupt or truncated bag ({type(exc).__name__}: {exc})") from None
-    try:
-        yield reader
-    finally:
-        reader.close()
+    with staged_bag(path, allowed) as staged:
+        try:
+            reader = AnyReader([staged], default_typestore=typestore())
+            reader.open()
+        except BagError:
+            raise
+        except Exception as exc:  # rosbags raises many kinds on damaged files
+            raise BagError(f"{path}: corrupt or truncated bag ({type(exc).__name__}: {clip(str(exc), 300)})") from exc
+        try:
+            yield reader
+        finally:
+            reader.close()
 
 
-def list_topics(path: str | Path) -> dict[str, str]:
-    """Topic → message type of every topic in the bag at ``path``."""
-    with open_bag(path) as reader:
+def list_topics(path: str | Path, allowed: Sequence[Path] | None = None) -> dict[str, str]:
+    """Topic → message type of every topic in the bag at ``path`` (``allowed``: see :func:`open_bag`)."""
+    with open_bag(path, allowed) as reader:
         return {connection.topic: connection.msgtype for connection in reader.connections}
 
 
@@ -83,11 +84,13 @@ def _messages(reader: Any, path: Path, connections: list, description: str, prog
                 item = next(iterator)
             except StopIteration:
                 return
+            except BagError:
+                raise
             except Exception as exc:
                 topics = ", ".join(sorted({c.topic for c in connections}))
                 raise BagError(
-                    f"{path}: corrupt or truncated bag while reading {topics} ({type(exc).__name__}: {exc})"
-                ) from None
+                    f"{path}: corrupt or truncated bag while reading {topics} ({type(exc).__name__}: {clip(str(exc), 300)})"
+                ) from exc
             bar.update(1)
             yield item
 
@@ -96,7 +99,7 @@ def _decode(reader: Any, path: Path, topic: str, msgtype: str, index: int, data:
     try:
         return reader.deserialize(data, msgtype)
     except Exception as exc:
-        raise BagError(f"{path}: topic {topic} ({msgtype}) message {index} does not decode ({exc})") from None
+        raise BagError(f"{path}: topic {topic} ({msgtype}) message {index} does not decode ({clip(str(exc), 300)})") from exc
 
 
 def _stamp_ns(stamp: Any) -> int:
@@ -117,21 +120,23 @@ def _choose_topics(path: Path, available: dict[str, str], topics: Sequence[str] 
         )
         if not candidates:
             raise BagError(
-                f"{path}: no topic of a supported type ({', '.join(SUPPORTED_TYPES)}); topics: {listing}"
+                f"{path}: no topic of a supported type ({', '.join(SUPPORTED_TYPES)}); topics: {listing}",
+                field="topics",
             )
         return [candidates[0][1]]
     if isinstance(topics, str):
         topics = [topics]
     chosen = list(dict.fromkeys(topics))
     if not chosen:
-        raise BagError(f"{path}: topics: an empty list; give None to auto-detect or one of: {listing}")
+        raise BagError(f"{path}: topics: an empty list; give None to auto-detect or one of: {listing}",
+                       field="topics")
     for topic in chosen:
         if topic not in available:
-            raise BagError(f"{path}: unknown topic {topic!r}; topics: {listing}")
+            raise BagError(f"{path}: unknown topic {brief(topic)}; topics: {listing}", field="topics")
         if available[topic] not in SUPPORTED_TYPES:
             raise BagError(
                 f"{path}: topic {topic} has unsupported type {available[topic]}; "
-                f"supported: {', '.join(SUPPORTED_TYPES)}"
+                f"supported: {', '.join(SUPPORTED_TYPES)}", field="topics",
             )
     return chosen
 
@@ -155,10 +160,10 @@ class _Selection:
         return True
 
     def describe(self) -> str:
-        parts = [f"{name}={value!r}" for name, value in
+        parts = [f"{name}={brief(value)}" for name, value in
                  (("action", self.action), ("participant", self.participant)) if value is not None]
         if self.ids is not None:
-            parts.append(f"ids={sorted(self.ids)[:5]}{'…' if len(self.ids) > 5 else ''}")
+            parts.append(f"ids={brief(sorted(self.ids)[:5])}{'…' if len(self.ids) > 5 else ''}")
         return ", ".join(parts) or "no filter"
 
 
@@ -306,6 +311,7 @@ def read_demonstrations(
     ids: Collection[str] | None = None,
     segmentation: Segmentation | None = None,
     progress: bool = False,
+    allowed: Sequence[Path] | None = None,
 ) -> list[LabeledDemonstration]:
     """The demonstrations in the bag at ``path``, in recording order.
 
@@ -315,12 +321,13 @@ def read_demonstrations(
     (default :class:`Segmentation()`). ``action``, ``participant`` and ``ids`` select
     demonstrations; a selection that matches nothing, or ids that are not in the bag,
     raise a :class:`BagError`. ``progress`` shows a tqdm bar over the messages.
+    ``allowed`` (resolved folders) bounds where the bag's files may lie (:func:`open_bag`).
     """
     path = Path(path)
     segmentation = Segmentation() if segmentation is None else segmentation
     selection = _Selection(action, participant, ids)
     demos: list[LabeledDemonstration] = []
-    with open_bag(path) as reader:
+    with open_bag(path, allowed) as reader:
         available = {c.topic: c.msgtype for c in reader.connections}
         chosen = _choose_topics(path, available, topics)
         for topic in chosen:
@@ -342,9 +349,11 @@ def read_demonstrations(
                         demos.append(_from_path(msg, where, demo_id))
     if selection.ids is not None and selection.ids - selection.found:
         missing = sorted(selection.ids - selection.found)
-        raise BagError(f"{path}: ids not in {', '.join(chosen)} (or filtered out): {missing[:10]}")
+        raise BagError(f"{path}: ids not in {', '.join(chosen)} (or filtered out): {brief(missing[:10])}",
+                       field="demo_ids")
     if not demos:
-        raise BagError(f"{path}: empty selection: no demonstration on {', '.join(chosen)} matches {selection.describe()}")
+        raise BagError(f"{path}: empty selection: no demonstration on {', '.join(chosen)} matches {selection.describe()}",
+                       field="selection")
     return demos
 
 
@@ -359,11 +368,12 @@ def _read_stream(
     wanted = list(connections)
     if marker_topic is not None:
         if marker_topic not in available:
-            raise BagError(f"{path}: unknown segmentation topic {marker_topic!r}; topics: {', '.join(sorted(available))}")
+            raise BagError(f"{path}: unknown segmentation topic {brief(marker_topic)}; topics: {', '.join(sorted(available))}",
+                           field="segmentation.topic")
         if available[marker_topic] not in MARKER_TYPES:
             raise BagError(
                 f"{path}: segmentation topic {marker_topic} has unsupported type {available[marker_topic]}; "
-                f"supported: {', '.join(MARKER_TYPES)}"
+                f"supported: {', '.join(MARKER_TYPES)}", field="segmentation.topic",
             )
         wanted += [c for c in reader.connections if c.topic == marker_topic]
     counts: dict[str, int] = {}

@@ -1,0 +1,168 @@
+"""Bounded parsing of untrusted text, and bounded echoes of untrusted values.
+
+Requests (``parameters_yaml``, the node's ``hyperparameters.*``), bag metadata and model
+files are parsed here and nowhere else, so every one of them has the same limits:
+
+- :func:`load_yaml`: safe YAML without anchors or aliases (no "billion laughs": a
+  300-byte alias tree can expand to gigabytes), at most ``max_depth`` nested collections,
+  ``max_nodes`` nodes and integers of at most ``max_int_digits`` digits;
+- :func:`load_json`: JSON of at most ``max_depth`` nested collections (no RecursionError),
+  numbers of at most ``max_number_chars`` characters (no ValueError from Python's integer
+  conversion limit), and no NaN/Infinity constants;
+- :func:`brief`: the ``repr`` of any value cut to ``limit`` characters, built by
+  :mod:`reprlib` so that a huge or deeply nested value is never rendered whole. Every
+  error message that echoes a caller's value uses it.
+
+Violations raise :class:`ParseError`, a ValueError whose message says what was exceeded.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import reprlib
+from dataclasses import dataclass
+from typing import Any
+
+#: Longest echo of a caller's value in a message (characters).
+MAX_ECHO_CHARS = 120
+
+
+class ParseError(ValueError):
+    """Text is not valid YAML/JSON, or exceeds a limit of :class:`Limits`."""
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What a parse may cost: characters, nesting, nodes, digits of one number."""
+
+    max_chars: int = 65_536
+    max_depth: int = 32
+    max_nodes: int = 10_000
+    max_int_digits: int = 19  # int64 fits; longer integers are refused, not converted
+    max_number_chars: int = 40
+
+
+#: Requests: small documents (parameters_yaml, hyperparameters.*).
+REQUEST_LIMITS = Limits()
+#: Model files and bag metadata: large flat arrays, little nesting.
+FILE_LIMITS = Limits(max_chars=64 * 1024 * 1024, max_depth=32, max_nodes=50_000_000)
+
+
+def _reprer() -> reprlib.Repr:
+    reprer = reprlib.Repr()
+    reprer.maxlevel, reprer.maxstring, reprer.maxlong, reprer.maxother = 3, MAX_ECHO_CHARS, 40, MAX_ECHO_CHARS
+    reprer.maxlist = reprer.maxtuple = reprer.maxdict = reprer.maxset = 6
+    return reprer
+
+
+_REPR = _reprer()
+
+
+def brief(value: Any, limit: int = MAX_ECHO_CHARS) -> str:
+    """``repr(value)`` of at most ``limit`` characters (an ellipsis marks a cut)."""
+    try:
+        text = _REPR.repr(value)
+    except Exception:  # a hostile __repr__; say what it is instead
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def clip(text: str, limit: int = 2 * MAX_ECHO_CHARS) -> str:
+    """``text`` itself if short, else its start and end around an ellipsis (for paths)."""
+    if len(text) <= limit:
+        return text
+    half = (limit - 3) // 2
+    return text[:half] + "..." + text[-half:]
+
+
+# ---------------------------------------------------------------------- YAML
+def load_yaml(text: str, limits: Limits = REQUEST_LIMITS) -> Any:
+    """The value of a YAML document, within ``limits`` (see the module docstring)."""
+    import yaml
+
+    if len(text) > limits.max_chars:
+        raise ParseError(f"{len(text)} characters; at most {limits.max_chars}")
+    depth = nodes = 0
+    try:
+        for event in yaml.parse(text, Loader=yaml.SafeLoader):
+            if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None) is not None:
+                raise ParseError(_at(event, "YAML anchors and aliases (& and *) are not accepted"))
+            if isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
+                depth += 1
+                if depth > limits.max_depth:
+                    raise ParseError(_at(event, f"nested deeper than {limits.max_depth} levels"))
+            elif isinstance(event, (yaml.SequenceEndEvent, yaml.MappingEndEvent)):
+                depth -= 1
+            if isinstance(event, (yaml.ScalarEvent, yaml.SequenceStartEvent, yaml.MappingStartEvent)):
+                nodes += 1
+                if nodes > limits.max_nodes:
+                    raise ParseError(f"more than {limits.max_nodes} values")
+            if isinstance(event, yaml.ScalarEvent) and event.style is None and _long_integer(event.value, limits):
+                raise ParseError(_at(event, f"an integer of more than {limits.max_int_digits} digits"))
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        where = getattr(exc, "problem_mark", None)
+        position = f" at line {where.line + 1}, column {where.column + 1}" if where is not None else ""
+        problem = getattr(exc, "problem", None) or type(exc).__name__
+        raise ParseError(f"not valid YAML{position} ({problem})") from None
+    except (ValueError, TypeError, OverflowError, RecursionError) as exc:
+        if isinstance(exc, ParseError):
+            raise
+        raise ParseError(f"not valid YAML ({type(exc).__name__})") from None
+
+
+_INTEGER = re.compile(r"[-+]?(0[xob])?[0-9a-fA-F_:]+")
+
+
+def _long_integer(value: str, limits: Limits) -> bool:
+    return len(value) > limits.max_int_digits and bool(_INTEGER.fullmatch(value))
+
+
+def _at(event: Any, problem: str) -> str:
+    mark = getattr(event, "start_mark", None)
+    return f"{problem} (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else problem
+
+
+# ---------------------------------------------------------------------- JSON
+_STRINGS = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)
+
+
+def json_depth(text: str) -> int:
+    """The deepest nesting of ``[`` and ``{`` in JSON text (strings skipped)."""
+    import numpy as np
+
+    brackets = re.sub(r"[^\[\]{}]", "", _STRINGS.sub("", text)).encode("ascii")
+    if not brackets:
+        return 0
+    codes = np.frombuffer(brackets, dtype=np.uint8)
+    steps = np.where((codes == ord("[")) | (codes == ord("{")), 1, -1)
+    return int(np.cumsum(steps).max())
+
+
+def load_json(text: str, limits: Limits = FILE_LIMITS) -> Any:
+    """The value of a JSON document, within ``limits`` (see the module docstring)."""
+    if len(text) > limits.max_chars:
+        raise ParseError(f"{len(text)} characters; at most {limits.max_chars}")
+    depth = json_depth(text)
+    if depth > limits.max_depth:
+        raise ParseError(f"nested {depth} levels deep; at most {limits.max_depth}")
+
+    def number(kind: type) -> Any:
+        def parse(literal: str) -> Any:
+            if len(literal) > limits.max_number_chars:
+                raise ParseError(f"a number of {len(literal)} characters; at most {limits.max_number_chars}")
+            return kind(literal)
+        return parse
+
+    def constant(name: str) -> Any:
+        raise ParseError(f"{name} is not a number JSON allows")
+
+    try:
+        return json.loads(text, parse_int=number(int), parse_float=number(float), parse_constant=constant)
+    except ParseError:
+        raise
+    except json.JSONDecodeError as exc:
+        raise ParseError(f"corrupt JSON ({exc})") from None
+    except (ValueError, TypeError, OverflowError, RecursionError) as exc:
+        raise ParseError(f"corrupt JSON ({type(exc).__name__})") from None
