@@ -6,10 +6,15 @@
 - **Writes are atomic**: the file is written to a temporary sibling, flushed and
   ``fsync``-ed, then renamed over the target (``os.replace``) and the folder is synced.
   A process killed at any moment leaves either the previous file or the new one, whole.
-- **Loads are validated**: the JSON must parse, carry this store's format, an id equal to
-  its file name, the metadata fields, and a model that :func:`model_from_dict` accepts.
-  On start every file is loaded; a bad one is reported in :attr:`ModelStore.problems`
-  and skipped. Leftover temporary files of an interrupted write are removed.
+- **Loads are validated**, once, by :func:`read_model_file`: the file must be a regular
+  file (opened with ``O_NOFOLLOW | O_NONBLOCK``, so a symlink, a FIFO or a device never
+  blocks or streams) of at most :data:`MAX_MODEL_FILE_BYTES`; its JSON must parse within
+  :data:`.bounded.FILE_LIMITS` and carry this store's format, an id equal to its file name
+  and the metadata fields with their types and ranges; the model must be one that
+  :func:`model_from_dict` accepts, and it must generate a sane trajectory
+  (:mod:`.sanity`) for its first demonstration's ends. On start every file is loaded;
+  whatever is wrong with one, it is reported in :attr:`ModelStore.problems` and skipped.
+  Leftover temporary files of an interrupted write are removed.
 
 The store is thread-safe: one lock guards the in-memory index and the file operations;
 fitting and generation happen outside it.
@@ -19,20 +24,32 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
+import stat
 import threading
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-from .encoders import EncoderError, Model, model_from_dict
+import numpy as np
+
+from .bounded import FILE_LIMITS, ParseError, brief, clip, load_json
+from .encoders import ENCODERS, EncoderError, Model, model_from_dict
+from .encoders.base import MAX_DURATION_S
 from .files import TEMP_PREFIX, sync_folder, write_atomically
+from .sanity import DivergenceError, Envelope, check_trajectory
 
 STORE_FORMAT = "motion_primitives_ros.stored_model"
 STORE_FORMAT_VERSION = 1
 MODEL_ID_PATTERN = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]{0,63}")
 MODEL_ID_RULE = "1 to 64 letters, digits, '_', '-' or '.', not starting with '.'"
 _SUFFIX = ".json"
+#: Largest model file read (bytes); a model of thousands of demonstrations is a few MB.
+MAX_MODEL_FILE_BYTES = 64 << 20
+INT64_MAX = 2**63 - 1
+#: Most demonstrations a stored model may claim (ModelInfo carries it as uint32).
+MAX_DEMONSTRATIONS = 2**31 - 1
 
 
 class ModelStoreError(ValueError):
@@ -42,7 +59,7 @@ class ModelStoreError(ValueError):
 def check_model_id(model_id: object, field_name: str = "model_id") -> str:
     """``model_id`` if it is a safe id, else a :class:`ModelStoreError` naming ``field_name``."""
     if not isinstance(model_id, str) or not MODEL_ID_PATTERN.fullmatch(model_id):
-        raise ModelStoreError(f"{field_name}: {model_id!r} is not a valid model id; valid: {MODEL_ID_RULE}")
+        raise ModelStoreError(f"{field_name}: {brief(model_id)} is not a valid model id; valid: {MODEL_ID_RULE}")
     return model_id
 
 
@@ -53,7 +70,9 @@ class ModelMetadata:
     ``joint_names`` are the D axis names (x, y, z for Cartesian models); ``frame_id`` is
     the frame of Cartesian models (empty for joint space); ``training_rmse`` is the median
     RMSE over the training demonstrations (metres or joint units); ``created_ns`` is the
-    learning time in nanoseconds since the epoch.
+    learning time in nanoseconds since the epoch; ``extent_lower`` / ``extent_upper`` the
+    box (D,) of the training positions, for the sanity bound of :mod:`.sanity` (empty in
+    files written before it was kept).
     """
 
     frame_id: str
@@ -65,12 +84,16 @@ class ModelMetadata:
     bag_path: str = ""
     topics: tuple[str, ...] = ()
     selection: Mapping[str, Any] = field(default_factory=dict)
+    extent_lower: tuple[float, ...] = ()
+    extent_upper: tuple[float, ...] = ()
 
     def to_state(self) -> dict[str, Any]:
         state = asdict(self)
         state["joint_names"] = list(self.joint_names)
         state["topics"] = list(self.topics)
         state["selection"] = dict(self.selection)
+        state["extent_lower"] = list(self.extent_lower)
+        state["extent_upper"] = list(self.extent_upper)
         return state
 
     @classmethod
@@ -88,23 +111,48 @@ class ModelMetadata:
                 bag_path=_typed(state, "bag_path", str),
                 topics=tuple(_typed(state, "topics", list)),
                 selection=dict(_typed(state, "selection", dict)),
+                extent_lower=_floats(state, "extent_lower"),
+                extent_upper=_floats(state, "extent_upper"),
             )
         except KeyError as exc:
             raise ModelStoreError(f"metadata.{exc.args[0]}: missing") from None
-        if not all(isinstance(name, str) and name for name in metadata.joint_names):
-            raise ModelStoreError("metadata.joint_names: every name must be a non-empty string")
-        if not math.isfinite(metadata.training_rmse) or metadata.training_rmse < 0:
-            raise ModelStoreError(f"metadata.training_rmse: {metadata.training_rmse!r} is not a non-negative number")
+        metadata.check()
         return metadata
+
+    def check(self) -> None:
+        """Types and ranges of every field (a :class:`ModelStoreError` naming the first bad one)."""
+        if not all(isinstance(name, str) and name for name in self.joint_names):
+            raise ModelStoreError("metadata.joint_names: every name must be a non-empty string")
+        if not all(isinstance(topic, str) for topic in self.topics):
+            raise ModelStoreError("metadata.topics: every topic must be a string")
+        if not math.isfinite(self.training_rmse) or self.training_rmse < 0:
+            raise ModelStoreError(f"metadata.training_rmse: {self.training_rmse!r} is not a non-negative number")
+        if not 0 <= self.created_ns <= INT64_MAX:
+            raise ModelStoreError(f"metadata.created_ns: {brief(self.created_ns)} is outside 0 to {INT64_MAX} (int64 ns)")
+        if not 1 <= self.num_demonstrations <= MAX_DEMONSTRATIONS:
+            raise ModelStoreError(
+                f"metadata.num_demonstrations: {brief(self.num_demonstrations)} is outside 1 to {MAX_DEMONSTRATIONS}")
+        if len(self.extent_lower) != len(self.extent_upper) or any(
+                low > high for low, high in zip(self.extent_lower, self.extent_upper)):
+            raise ModelStoreError("metadata.extent_lower/extent_upper: not the two corners of one box")
 
 
 def _typed(state: Mapping[str, Any], key: str, kind: type | tuple[type, ...]) -> Any:
     value = state[key]
     if isinstance(value, bool) and kind in (int, (int, float)):
-        raise ModelStoreError(f"metadata.{key}: expected a number, got {value!r}")
+        raise ModelStoreError(f"metadata.{key}: expected a number, got {brief(value)}")
     if not isinstance(value, kind):
-        raise ModelStoreError(f"metadata.{key}: expected {getattr(kind, '__name__', 'a number')}, got {value!r}")
+        raise ModelStoreError(f"metadata.{key}: expected {getattr(kind, '__name__', 'a number')}, got {brief(value)}")
     return value
+
+
+def _floats(state: Mapping[str, Any], key: str) -> tuple[float, ...]:
+    """An optional list of finite numbers (empty when absent)."""
+    values = state.get(key, [])
+    if not isinstance(values, list) or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(float(v)) for v in values):
+        raise ModelStoreError(f"metadata.{key}: expected a list of finite numbers, got {brief(values)}")
+    return tuple(float(v) for v in values)
 
 
 @dataclass(frozen=True, eq=False)
@@ -145,7 +193,90 @@ class StoredModel:
             raise ModelStoreError(
                 f"metadata.joint_names: {len(metadata.joint_names)} names for a model of dimension {model.dim}"
             )
-        return cls(expected_id, model, metadata)
+        if metadata.extent_lower and len(metadata.extent_lower) != model.dim:
+            raise ModelStoreError(
+                f"metadata.extent_lower: {len(metadata.extent_lower)} values for a model of dimension {model.dim}")
+        stored = cls(expected_id, model, metadata)
+        check_model(stored)
+        return stored
+
+
+def check_model(stored: StoredModel) -> None:
+    """What a loaded model must satisfy beyond its schema: its kernel count in its encoder's
+    range, finite positive durations, and a sane generation for its first demonstration."""
+    model = stored.model
+    encoder_class = ENCODERS[model.name][0]
+    if not encoder_class.min_kernels <= model.num_kernels <= encoder_class.max_kernels:
+        raise ModelStoreError(f"model.num_kernels: {model.num_kernels} is outside "
+                              f"{encoder_class.min_kernels} to {encoder_class.max_kernels}")
+    demos = model.demos
+    if demos.count < 1 or demos.dim < 1:
+        raise ModelStoreError("model.demonstrations: no demonstration")
+    durations = np.asarray(demos.durations, dtype=np.float64)
+    if durations.shape != (demos.count,) or not np.all((durations > 0) & (durations <= MAX_DURATION_S)):
+        raise ModelStoreError(f"model.demonstrations.durations: expected {demos.count} durations above 0 "
+                              f"and at most {MAX_DURATION_S:g} s")
+    if not (math.isfinite(demos.sample_period) and 0 < demos.sample_period <= demos.typical_duration):
+        raise ModelStoreError(f"model.demonstrations.sample_period: {demos.sample_period!r} s is not within "
+                              "the typical duration")
+    parameters = model.num_parameters
+    if not 0 <= int(parameters) <= INT64_MAX:
+        raise ModelStoreError(f"model: {brief(parameters)} parameters is out of range")
+    start, goal = demos.starts[0], demos.goals[0]
+    envelope = (Envelope(np.array(stored.metadata.extent_lower), np.array(stored.metadata.extent_upper))
+                if stored.metadata.extent_lower else Envelope.of([demos.starts, demos.goals]))
+    try:
+        check_trajectory(model.generate(start, goal, num_samples=50).positions, envelope, start, goal)
+    except DivergenceError as exc:
+        raise ModelStoreError(f"model: generates nonsense for its own first demonstration ({exc})") from None
+
+
+def read_regular_file(path: Path, limit: int = MAX_MODEL_FILE_BYTES) -> bytes:
+    """The bytes of the regular file at ``path`` (not a symlink, FIFO or device), at most ``limit``."""
+    flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
+    try:
+        descriptor = os.open(path, flags)
+    except OSError as exc:
+        reason = "a symbolic link; model files must be regular files" if os.path.islink(path) else exc.strerror
+        raise ModelStoreError(f"unreadable ({reason})") from None
+    try:
+        status = os.fstat(descriptor)
+        if not stat.S_ISREG(status.st_mode):
+            raise ModelStoreError("not a regular file (a FIFO, device or socket is never read)")
+        if status.st_size > limit:
+            raise ModelStoreError(f"{status.st_size} bytes; a model file has at most {limit}")
+        chunks, size = [], 0
+        while size <= limit:
+            block = os.read(descriptor, min(1 << 20, limit + 1 - size))
+            if not block:
+                return b"".join(chunks)
+            chunks.append(block)
+            size += len(block)
+        raise ModelStoreError(f"more than {limit} bytes; a model file has at most {limit}")
+    except OSError as exc:
+        raise ModelStoreError(f"unreadable ({exc.strerror})") from None
+    finally:
+        os.close(descriptor)
+
+
+def read_model_file(path: Path, model_id: str) -> StoredModel:
+    """The validated model in the file at ``path`` (module docstring), else a :class:`ModelStoreError`."""
+    try:
+        text = read_regular_file(path).decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ModelStoreError(f"unreadable ({exc})") from None
+    try:
+        document = load_json(text, FILE_LIMITS)
+    except ParseError as exc:
+        raise ModelStoreError(f"{exc}" if str(exc).startswith("corrupt JSON") else f"corrupt JSON ({exc})") from None
+    try:
+        return StoredModel.from_document(document, model_id)
+    except ModelStoreError:
+        raise
+    except EncoderError as exc:
+        raise ModelStoreError(f"model: {clip(str(exc), 300)}") from None
+    except Exception as exc:  # a damaged field the schema checks did not foresee: the file is bad
+        raise ModelStoreError(f"model: not a valid model ({type(exc).__name__}: {clip(str(exc), 300)})") from None
 
 
 @dataclass(frozen=True)
@@ -200,15 +331,7 @@ class ModelStore:
 
     @staticmethod
     def _read(path: Path, model_id: str) -> StoredModel:
-        try:
-            text = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ModelStoreError(f"unreadable ({exc})") from None
-        try:
-            document = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ModelStoreError(f"corrupt JSON ({exc})") from None
-        return StoredModel.from_document(document, model_id)
+        return read_model_file(path, model_id)
 
     def ids(self) -> list[str]:
         with self._lock:

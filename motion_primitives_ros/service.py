@@ -32,17 +32,24 @@ from typing import Any, Callable, Mapping, Sequence, TypeVar
 import numpy as np
 
 from .bags import BagError, LabeledDemonstration, Segmentation, list_topics, read_demonstrations
+from .bounded import REQUEST_LIMITS, ParseError, brief, clip, load_yaml
 from .encoders import ENCODERS, EncoderError, make_encoder
+from .encoders.base import MAX_DURATION_S, MAX_NUM_SAMPLES
 from .metrics import rmse
 from .model_store import (
     MODEL_ID_PATTERN, ModelMetadata, ModelStore, ModelStoreError, StoredModel, check_model_id,
 )
 from .resources import bags_dir
+from .sanity import DivergenceError, Envelope, check_fit, check_trajectory
 from .trajectory import Trajectory, TrajectoryError
 
 LOG = logging.getLogger(__name__)
 
-MAX_PARAMETERS_YAML_CHARS = 65_536
+MAX_PARAMETERS_YAML_CHARS = REQUEST_LIMITS.max_chars
+#: Longest answer message (characters); longer ones are cut, whatever produced them.
+MAX_MESSAGE_CHARS = 4096
+#: Training RMSE is measured on at most this many demonstrations, evenly spread.
+MAX_RMSE_DEMOS = 64
 SEGMENTATION_KEY = "segmentation"
 IDENTITY_QUATERNION = (0.0, 0.0, 0.0, 1.0)
 MAX_ABS_POSITION = 1e6
@@ -76,25 +83,34 @@ class ServiceSettings:
     max_samples: int = 100_000
 
     def __post_init__(self) -> None:
+        if not str(self.model_dir).strip():
+            raise RequestError("model_dir: empty; give the folder models are kept in (created if missing)")
+        object.__setattr__(self, "model_dir", Path(self.model_dir))
+        if isinstance(self.allowed_bag_dirs, (str, Path)):  # one folder, not its characters
+            object.__setattr__(self, "allowed_bag_dirs", (Path(self.allowed_bag_dirs),))
+        elif self.allowed_bag_dirs is not None:
+            object.__setattr__(self, "allowed_bag_dirs", tuple(Path(d) for d in self.allowed_bag_dirs if str(d)))
         if self.default_encoder not in ENCODERS:
-            raise RequestError(f"default_encoder: {self.default_encoder!r} is unknown; valid: {sorted(ENCODERS)}")
+            raise RequestError(f"default_encoder: {brief(self.default_encoder)} is unknown; valid: {sorted(ENCODERS)}")
         for name in self.hyperparameters:
             if name not in ENCODERS:
-                raise RequestError(f"hyperparameters: {name!r} is not an encoder; valid: {sorted(ENCODERS)}")
+                raise RequestError(f"hyperparameters: {brief(name)} is not an encoder; valid: {sorted(ENCODERS)}")
         if not (math.isfinite(self.max_rate) and self.max_rate > 0):
             raise RequestError(f"max_rate: {self.max_rate!r} must be a positive rate in Hz")
         if not (math.isfinite(self.default_rate) and 0 <= self.default_rate <= self.max_rate):
             raise RequestError(f"default_rate: {self.default_rate!r} must be 0 (the demonstrations' rate) or up to max_rate")
-        if not (math.isfinite(self.max_duration) and self.max_duration > 0):
-            raise RequestError(f"max_duration: {self.max_duration!r} must be a positive duration in seconds")
-        if self.max_samples < 2:
-            raise RequestError(f"max_samples: {self.max_samples!r} must be at least 2")
+        if not (math.isfinite(self.max_duration) and 0 < self.max_duration <= MAX_DURATION_S):
+            raise RequestError(
+                f"max_duration: {self.max_duration!r} must be a positive duration in seconds, "
+                f"at most the encoders' {MAX_DURATION_S:g} s")
+        if not 2 <= self.max_samples <= MAX_NUM_SAMPLES:
+            raise RequestError(f"max_samples: {self.max_samples!r} must be 2 to the encoders' {MAX_NUM_SAMPLES}")
 
     def bag_roots(self) -> list[Path] | None:
         """The resolved folders bags may come from (None: anywhere)."""
         if self.allowed_bag_dirs is None:
             return None
-        roots = [bags_dir()] + [Path(d).expanduser() for d in self.allowed_bag_dirs if str(d)]
+        roots = [bags_dir()] + [Path(d).expanduser() for d in self.allowed_bag_dirs]
         return list(dict.fromkeys(root.resolve() for root in roots))
 
 
@@ -243,10 +259,17 @@ def _texts(name: str, values: object) -> list[str]:
     return [_text(f"{name}[{index}]", value) for index, value in enumerate(values)]
 
 
+def _float(name: str, value: object) -> float:
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except OverflowError:
+        raise RequestError(f"{name}: {brief(value, 40)} is out of range; valid: a finite float") from None
+
+
 def _number(name: str, value: object, unit: str) -> float:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
-        raise RequestError(f"{name}: expected a number of {unit}, got {value!r}")
-    number = float(value)
+        raise RequestError(f"{name}: expected a number of {unit}, got {brief(value)}")
+    number = _float(name, value)
     if not math.isfinite(number):
         raise RequestError(f"{name}: {number!r} is not a finite number of {unit}")
     return number
@@ -258,8 +281,8 @@ def _vector(name: str, values: object, size: int | None = None, what: str = "val
     numbers = []
     for index, value in enumerate(values):
         if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
-            raise RequestError(f"{name}[{index}]: expected a number, got {value!r}")
-        numbers.append(float(value))
+            raise RequestError(f"{name}[{index}]: expected a number, got {brief(value)}")
+        numbers.append(_float(f"{name}[{index}]", value))
     vector = np.array(numbers, dtype=np.float64)
     if size is not None and vector.shape != (size,):
         raise RequestError(f"{name}: expected {size} {what}, got {vector.size}")
@@ -270,23 +293,15 @@ def _vector(name: str, values: object, size: int | None = None, what: str = "val
 
 
 def parse_parameters_yaml(text: object, name: str = "parameters_yaml") -> dict[str, Any]:
-    """A YAML mapping with string keys (empty text: an empty mapping)."""
-    import yaml
-
+    """A YAML mapping with string keys (empty text: an empty mapping), parsed within
+    :data:`.bounded.REQUEST_LIMITS` (no aliases, bounded depth, size and integers)."""
     text = _text(name, text)
-    if len(text) > MAX_PARAMETERS_YAML_CHARS:
-        raise RequestError(f"{name}: {len(text)} characters; at most {MAX_PARAMETERS_YAML_CHARS}")
-    if not text.strip():
+    if not text.strip() and len(text) <= MAX_PARAMETERS_YAML_CHARS:
         return {}
     try:
-        value = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        where = getattr(exc, "problem_mark", None)
-        position = f" at line {where.line + 1}, column {where.column + 1}" if where is not None else ""
-        problem = getattr(exc, "problem", None) or type(exc).__name__
-        raise RequestError(f"{name}: not valid YAML{position} ({problem})") from None
-    except (ValueError, TypeError, RecursionError) as exc:
-        raise RequestError(f"{name}: not valid YAML ({type(exc).__name__})") from None
+        value = load_yaml(text, REQUEST_LIMITS)
+    except ParseError as exc:
+        raise RequestError(f"{name}: {exc}") from None
     if value is None:
         return {}
     if not isinstance(value, dict):
@@ -295,7 +310,7 @@ def parse_parameters_yaml(text: object, name: str = "parameters_yaml") -> dict[s
         )
     for key in value:
         if not isinstance(key, str):
-            raise RequestError(f"{name}: key {key!r} is not a string")
+            raise RequestError(f"{name}: key {brief(key)} is not a string")
     return value
 
 
@@ -307,14 +322,14 @@ def _segmentation(options: object) -> Segmentation:
     values: dict[str, Any] = {}
     for key, value in options.items():
         if key not in known:
-            raise RequestError(f"{where}.{key}: unknown; valid: {sorted(known)}")
+            raise RequestError(f"{where}.{clip(str(key), 60)}: unknown; valid: {sorted(known)}")
         kind = known[key]
         if kind is str:
             values[key] = _text(f"{where}.{key}", value) or None
             continue
         number = _number(f"{where}.{key}", value, "seconds" if key in ("min_pause", "window") else "units")
         if kind is int and number != int(number):
-            raise RequestError(f"{where}.{key}: {value!r} must be a whole number of samples")
+            raise RequestError(f"{where}.{key}: {brief(value)} must be a whole number of samples")
         values[key] = int(number) if kind is int else number
     try:
         return Segmentation(**values)
@@ -330,14 +345,18 @@ def resolve_bag_path(value: object, roots: Sequence[Path] | None) -> Path:
     try:
         path = Path(text).expanduser().resolve()
     except (OSError, RuntimeError, ValueError) as exc:
-        raise RequestError(f"bag_path: {text!r} cannot be resolved ({exc})") from None
+        raise RequestError(f"bag_path: {brief(text)} cannot be resolved ({type(exc).__name__}: {exc})") from None
     if roots is not None and not any(path == root or path.is_relative_to(root) for root in roots):
         raise RequestError(
-            f"bag_path: {text!r} (resolved {path}) is outside the allowed directories "
+            f"bag_path: {brief(text)} (resolved {clip(str(path))}) is outside the allowed directories "
             f"{[str(root) for root in roots]}; add its folder to allowed_bag_dirs"
         )
-    if not path.exists():
-        raise RequestError(f"bag_path: {path} does not exist")
+    try:
+        present = path.exists()
+    except OSError as exc:  # a name too long, a loop
+        raise RequestError(f"bag_path: {clip(str(path))} cannot be read ({exc.strerror or exc})") from None
+    if not present:
+        raise RequestError(f"bag_path: {clip(str(path))} does not exist")
     return path
 
 
@@ -348,14 +367,15 @@ def default_model_id(encoder: str, num_kernels: int, action: str, participant: s
 
 
 def _bag_error(exc: BagError, filters: Mapping[str, object]) -> RequestError:
-    text = str(exc)
-    if "empty selection" in text:
+    """The request field a :class:`BagError` blames (its ``field``), then its message."""
+    text, blamed = str(exc), getattr(exc, "field", "bag_path")
+    if blamed == "selection":
         used = [name for name, value in filters.items() if value] or ["topics"]
         return RequestError(f"{'/'.join(used)}: {text}")
-    if "ids not in" in text:
-        return RequestError(f"demo_ids: {text}")
-    if "unknown topic" in text or "unsupported type" in text or "no topic of a supported type" in text:
-        return RequestError(f"topics: {text}")
+    if blamed.startswith("segmentation."):
+        return RequestError(f"parameters_yaml: {blamed}: {text}")
+    if blamed in ("topics", "demo_ids"):
+        return RequestError(f"{blamed}: {text}")
     return RequestError(f"bag_path: {text}")
 
 
@@ -368,16 +388,16 @@ class _DemonstrationCache:
         self._lock = threading.Lock()
 
     def read(self, path: Path, topics: list[str], action: str, participant: str, demo_ids: list[str],
-             segmentation: Segmentation | None) -> list[LabeledDemonstration]:
+             segmentation: Segmentation | None, allowed: Sequence[Path] | None = None) -> list[LabeledDemonstration]:
         status = path.stat()
         key = (str(path), status.st_size, status.st_mtime_ns, tuple(topics), action, participant, tuple(demo_ids),
-               segmentation)
+               segmentation, None if allowed is None else tuple(allowed))
         with self._lock:
             cached = self._entries.get(key)
         if cached is not None:
             return list(cached)
         demos = read_demonstrations(path, topics or None, action=action or None, participant=participant or None,
-                                    ids=demo_ids or None, segmentation=segmentation)
+                                    ids=demo_ids or None, segmentation=segmentation, allowed=allowed)
         with self._lock:
             self._entries[key] = demos
             while len(self._entries) > self.size:
@@ -393,30 +413,62 @@ def _check_consistent(demos: Sequence[LabeledDemonstration]) -> None:
     for demo in demos[1:]:
         if demo.axis_names != first.axis_names:
             raise RequestError(
-                f"topics: demonstrations {first.id!r} and {demo.id!r} have different axes "
+                f"topics: demonstrations {brief(first.id)} and {brief(demo.id)} have different axes "
                 f"({list(first.axis_names)} vs {list(demo.axis_names)}); select one kind"
             )
         if demo.is_cartesian and demo.frame_id != first.frame_id:
             raise RequestError(
-                f"topics: demonstrations {first.id!r} and {demo.id!r} are in different frames "
-                f"({first.frame_id!r} vs {demo.frame_id!r}); select one frame"
+                f"topics: demonstrations {brief(first.id)} and {brief(demo.id)} are in different frames "
+                f"({brief(first.frame_id)} vs {brief(demo.frame_id)}); select one frame"
             )
 
 
+def rmse_sample(demos: Sequence[Trajectory], size: int = MAX_RMSE_DEMOS) -> list[Trajectory]:
+    """At most ``size`` of ``demos``, evenly spread (all of them when there are fewer)."""
+    if len(demos) <= size:
+        return list(demos)
+    return [demos[int(i)] for i in np.unique(np.linspace(0, len(demos) - 1, size).round().astype(int))]
+
+
+def reproductions(model: Any, demos: Sequence[Trajectory]) -> list[np.ndarray]:
+    """The model's positions for each demonstration's start, goal and sample count."""
+    return [model.generate(d.start, d.goal, num_samples=d.num_samples).positions for d in demos]
+
+
 def training_rmse(model: Any, demos: Sequence[Trajectory]) -> float:
-    """Median RMSE between each training demonstration and the model's generation for its ends."""
-    errors = [rmse(model.generate(d.start, d.goal, num_samples=d.num_samples), d) for d in demos]
-    return float(np.median(errors))
+    """Median RMSE between training demonstrations and the model's generation for their ends,
+    over at most :data:`MAX_RMSE_DEMOS` of them (:func:`rmse_sample`), so that the cost of a
+    learn stays linear in the number of demonstrations."""
+    sample = rmse_sample(demos)
+    return float(np.median([rmse(r, d.positions) for r, d in zip(reproductions(model, sample), sample)]))
+
+
+def checked_fit_error(model: Any, demos: Sequence[Trajectory], encoder: str, num_kernels: int,
+                      units: str) -> tuple[float, Envelope]:
+    """Training RMSE and envelope of a fit, or a :class:`RequestError` naming K when the fit diverged."""
+    envelope = Envelope.of(d.positions for d in demos)
+    sample = rmse_sample(demos)
+    generated = reproductions(model, sample)
+    error = float(np.median([rmse(r, d.positions) for r, d in zip(generated, sample)]))
+    try:
+        check_fit(generated, [d.positions for d in sample], error, envelope, units)
+    except DivergenceError as exc:
+        smaller = f"e.g. K = {max(num_kernels // 2, ENCODERS[encoder][0].min_kernels)}"
+        raise RequestError(
+            f"num_kernels: the {encoder} fit with K = {num_kernels} diverged ({exc}); "
+            f"try a smaller num_kernels ({smaller})"
+        ) from None
+    return error, envelope
 
 
 def learn_model(request: LearnRequest, settings: ServiceSettings, *, now_ns: int | None = None) -> StoredModel:
     """Read, select, fit: a :class:`StoredModel` for ``request``, or a :class:`RequestError`."""
     encoder_name = _text("encoder", request.encoder).strip() or settings.default_encoder
     if encoder_name not in ENCODERS:
-        raise RequestError(f"encoder: {encoder_name!r} is unknown; valid: {sorted(ENCODERS)}")
+        raise RequestError(f"encoder: {brief(encoder_name)} is unknown; valid: {sorted(ENCODERS)}")
     num_kernels = request.num_kernels
     if isinstance(num_kernels, (bool, np.bool_)) or not isinstance(num_kernels, (int, np.integer)):
-        raise RequestError(f"num_kernels: expected an integer, got {num_kernels!r}")
+        raise RequestError(f"num_kernels: expected an integer, got {brief(num_kernels)}")
     num_kernels = int(num_kernels) or settings.default_num_kernels
     encoder_class = ENCODERS[encoder_name][0]
     if not encoder_class.min_kernels <= num_kernels <= encoder_class.max_kernels:
@@ -438,32 +490,35 @@ def learn_model(request: LearnRequest, settings: ServiceSettings, *, now_ns: int
         encoder_name, num_kernels, action, participant)
     check_model_id(model_id)
     topics = [topic for topic in _texts("topics", request.topics) if topic.strip()]
-    bag_path = resolve_bag_path(request.bag_path, settings.bag_roots())
+    roots = settings.bag_roots()
+    bag_path = resolve_bag_path(request.bag_path, roots)
 
     try:
         if topics:
-            available = list_topics(bag_path)
+            available = list_topics(bag_path, roots)
             for index, topic in enumerate(topics):
                 if topic not in available:
                     listing = ", ".join(f"{name} ({kind})" for name, kind in sorted(available.items()))
-                    raise RequestError(f"topics[{index}]: {topic!r} is not in {bag_path}; topics: {listing}")
-        demos = _DEMONSTRATIONS.read(bag_path, topics, action, participant, demo_ids, segmentation)
+                    raise RequestError(f"topics[{index}]: {brief(topic)} is not in {clip(str(bag_path))}; topics: {listing}")
+        demos = _DEMONSTRATIONS.read(bag_path, topics, action, participant, demo_ids, segmentation, roots)
     except BagError as exc:
         raise _bag_error(exc, {"action": action, "participant": participant, "demo_ids": demo_ids}) from None
     _check_consistent(demos)
     trajectories = [demo.trajectory for demo in demos]
+    first = demos[0]
     try:
         model = encoder.fit(trajectories)
-        fit_error = training_rmse(model, trajectories)
+        fit_error, envelope = checked_fit_error(model, trajectories, encoder_name, num_kernels,
+                                                "m" if first.is_cartesian else "joint units")
     except (EncoderError, TrajectoryError) as exc:
         raise RequestError(f"demonstrations ({len(demos)} selected): {exc}") from None
-    first = demos[0]
     metadata = ModelMetadata(
         frame_id=(first.frame_id or settings.frame_id) if first.is_cartesian else "",
         joint_names=tuple(first.axis_names), cartesian=first.is_cartesian, num_demonstrations=len(demos),
         training_rmse=fit_error, created_ns=time.time_ns() if now_ns is None else int(now_ns),
         bag_path=str(bag_path), topics=tuple(topics),
         selection={"action": action, "participant": participant, "demo_ids": demo_ids},
+        extent_lower=tuple(float(v) for v in envelope.lower), extent_upper=tuple(float(v) for v in envelope.upper),
     )
     return StoredModel(model_id, model, metadata)
 
@@ -557,6 +612,14 @@ def path_progress(positions: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(steps) / total])
 
 
+def stored_envelope(stored: StoredModel) -> Envelope:
+    """The training positions' box, or for models stored without it their starts' and goals'."""
+    metadata = stored.metadata
+    if metadata.extent_lower and metadata.extent_upper:
+        return Envelope(np.array(metadata.extent_lower), np.array(metadata.extent_upper))
+    return Envelope.of([stored.model.demos.starts, stored.model.demos.goals])
+
+
 def generate(request: GeneralizeRequest, stored: StoredModel, settings: ServiceSettings) -> GeneratedTrajectory:
     """The generalization of ``stored`` for ``request`` (validated; :class:`RequestError` if bad)."""
     start = _endpoint("start", request.start, request.start_positions, stored)
@@ -574,6 +637,14 @@ def generate(request: GeneralizeRequest, stored: StoredModel, settings: ServiceS
     accelerations = np.gradient(velocities, t, axis=0, edge_order=edge_order)
     if not (np.all(np.isfinite(positions)) and np.all(np.isfinite(velocities))):
         raise RequestError(f"model_id: {stored.model_id!r} diverged for this start and goal (NaN or inf)")
+    try:
+        check_trajectory(positions, stored_envelope(stored), start, goal,
+                         "m" if stored.metadata.cartesian else "joint units")
+    except DivergenceError as exc:
+        raise RequestError(
+            f"model_id: {stored.model_id!r} diverged for this start and goal ({exc}); nothing is sent. "
+            f"Learn it again with fewer kernels than K = {stored.model.num_kernels}"
+        ) from None
     orientations = None
     if stored.metadata.cartesian:
         start_quaternion = _quaternion("start.orientation", getattr(request.start, "orientation", IDENTITY_QUATERNION))
@@ -606,15 +677,18 @@ class MotionPrimitivesService:
 
     @staticmethod
     def _guarded(what: str, action: Callable[[], Answer], failure: Callable[[str], Answer]) -> Answer:
+        def fail(message: str) -> Answer:
+            return failure(clip(message, MAX_MESSAGE_CHARS))
+
         try:
             return action()
         except (RequestError, ModelStoreError) as exc:
-            return failure(str(exc))
+            return fail(str(exc))
         except (BagError, EncoderError, TrajectoryError) as exc:  # not mapped to a field above
-            return failure(f"{what}: {exc}")
+            return fail(f"{what}: {exc}")
         except Exception as exc:  # a bug; the service keeps serving
             LOG.exception("%s failed", what)
-            return failure(f"internal error in {what} ({type(exc).__name__}: {exc}); please report it")
+            return fail(f"internal error in {what} ({type(exc).__name__}: {clip(str(exc), 300)}); please report it")
 
     def learn(self, request: LearnRequest) -> LearnResponse:
         def run() -> LearnResponse:
@@ -634,7 +708,7 @@ class MotionPrimitivesService:
             stored = self.store.get(request.model_id)
             stream = request.stream
             if not isinstance(stream, (bool, np.bool_)):
-                raise RequestError(f"stream: expected true or false, got {stream!r}")
+                raise RequestError(f"stream: expected true or false, got {brief(stream)}")
             result = generate(request, stored, self.settings)
             return GeneralizeResponse(True, (
                 f"generated {result.num_samples} samples at {result.rate:g} Hz over {result.t[-1]:.3f} s "
@@ -649,7 +723,7 @@ class MotionPrimitivesService:
     def delete(self, model_id: object) -> DeleteResponse:
         def run() -> DeleteResponse:
             self.store.delete(model_id)
-            return DeleteResponse(True, f"deleted {model_id!r}")
+            return DeleteResponse(True, f"deleted {brief(model_id)}")
 
         return self._guarded("delete_model", run, lambda message: DeleteResponse(False, message))
 

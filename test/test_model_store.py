@@ -106,7 +106,7 @@ sys.path.insert(0, {test_dir!r})
 from test_model_store import stored_model
 from motion_primitives_ros.model_store import ModelStore
 store = ModelStore({folder!r})
-big = stored_model("victim", kernels=40, count=60, seed=1)   # a few MB of JSON
+big = stored_model("victim", kernels=20, count=120, seed=1)   # a few MB of JSON (K = 20: a sane fit)
 print("ready", flush=True)
 while True:
     store.save(big)
