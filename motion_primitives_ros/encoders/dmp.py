@@ -105,6 +105,20 @@ def hermite(values: np.ndarray, slopes: np.ndarray, phase: np.ndarray) -> np.nda
             + h01 * values[left + 1] + h11 * step * slopes[left + 1])
 
 
+#: Relative singular value below which the δ-rule system is truncated (see _solve_conditioned).
+DELTA_RCOND = 1e-8
+
+
+def _solve_conditioned(system: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``system⁻¹ rhs``, or where ``system`` is ill-conditioned (narrow kernels, K ≳ 25: the
+    attractor smooths them until the responses at the centres are nearly dependent) the
+    minimum-norm least-squares solution truncated at :data:`DELTA_RCOND`, which keeps the
+    weights bounded instead of amplifying demonstration noise by the condition number."""
+    if np.linalg.cond(system) * DELTA_RCOND < 1.0:
+        return np.linalg.solve(system, rhs)
+    return np.linalg.lstsq(system, rhs, rcond=DELTA_RCOND)[0]
+
+
 class DMPEncoder(Encoder):
     name = "dmp"
     hyperparameter_specs: ClassVar[Mapping[str, Hyperparameter]] = {
@@ -158,7 +172,7 @@ class DMPEncoder(Encoder):
             # One shared K×K system; all demos and dimensions are right-hand sides.
             count, size, dim = rhs.shape
             flat = rhs.transpose(1, 0, 2).reshape(size, count * dim)
-            return np.linalg.solve(system, flat).reshape(size, count, dim).transpose(1, 0, 2)
+            return _solve_conditioned(system, flat).reshape(size, count, dim).transpose(1, 0, 2)
         design = hermite(kernels, kernel_slopes, batch.phase)  # (B, N, K)
         attractor = goals[:, None, :] + (starts - goals)[:, None, :] * hermite(free, free_slope, batch.phase)[..., None]
         goal_row = hermite(kernels, kernel_slopes, np.ones(1))  # (1, K)

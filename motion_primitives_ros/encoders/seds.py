@@ -89,6 +89,7 @@ B_k with D(D + 1)/2 and S_k with D(D − 1)/2 entries).
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any, ClassVar, Mapping, NamedTuple, Sequence
@@ -649,19 +650,43 @@ class RelaxedRun:
 
 
 # ---------------------------------------------------------------------- encoder
-_BLAS_CONTROLLER: Any = None
+class _SingleThreadedBlas:
+    """One BLAS thread while any SEDS fit runs: L-BFGS-B and the tiny matrix products here
+    spend their time synchronizing threads otherwise. BLAS thread limits are process-wide,
+    so concurrent fits share one limit: the first to enter sets it, the last to leave
+    restores the original count (a limit per fit would restore another fit's 1)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._users = 0
+        self._controller: Any = None
+        self._limiter: Any = None
+
+    def __enter__(self) -> "_SingleThreadedBlas":
+        with self._lock:
+            if self._users == 0:
+                if self._controller is None:
+                    from threadpoolctl import ThreadpoolController
+
+                    self._controller = ThreadpoolController()
+                self._limiter = self._controller.limit(limits=1, user_api="blas")
+            self._users += 1
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        with self._lock:
+            self._users -= 1
+            if self._users == 0 and self._limiter is not None:
+                self._limiter.restore_original_limits()
+                self._limiter = None
 
 
-def _single_threaded_blas() -> Any:
-    """One BLAS thread during a fit: L-BFGS-B and the tiny matrix products here spend
-    their time synchronizing threads otherwise (a fit took 1 s instead of 76 ms with two
-    busy cores). A ThreadpoolController is built once; entering its limit costs ~10 µs."""
-    global _BLAS_CONTROLLER
-    if _BLAS_CONTROLLER is None:
-        from threadpoolctl import ThreadpoolController
+_BLAS = _SingleThreadedBlas()
 
-        _BLAS_CONTROLLER = ThreadpoolController()
-    return _BLAS_CONTROLLER.limit(limits=1, user_api="blas")
+
+def _single_threaded_blas() -> _SingleThreadedBlas:
+    """The shared one-BLAS-thread context of every SEDS fit (:class:`_SingleThreadedBlas`)."""
+    return _BLAS
 
 
 class SEDSEncoder(Encoder):
