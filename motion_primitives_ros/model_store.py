@@ -226,7 +226,9 @@ def check_model(stored: StoredModel) -> None:
     envelope = (Envelope(np.array(stored.metadata.extent_lower), np.array(stored.metadata.extent_upper))
                 if stored.metadata.extent_lower else Envelope.of([demos.starts, demos.goals]))
     try:
-        check_trajectory(model.generate(start, goal, num_samples=50).positions, envelope, start, goal)
+        with np.errstate(all="ignore"):  # a damaged model overflows; the check below says so
+            positions = model.generate(start, goal, num_samples=50).positions
+        check_trajectory(positions, envelope, start, goal)
     except DivergenceError as exc:
         raise ModelStoreError(f"model: generates nonsense for its own first demonstration ({exc})") from None
 

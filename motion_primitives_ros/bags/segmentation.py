@@ -24,6 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 
 
+#: Longest window or pause (s) and largest minimum length (samples) a segmentation accepts.
+MAX_SEGMENT_SECONDS = 3600.0
+MAX_MIN_LENGTH = 10**9
+
+
 @dataclass(frozen=True)
 class Segmentation:
     """How to split a continuous stream into demonstrations (see the module docstring).
@@ -42,12 +47,14 @@ class Segmentation:
     def __post_init__(self) -> None:
         if not np.isfinite(self.speed_threshold) or self.speed_threshold <= 0:
             raise ValueError(f"speed_threshold: {self.speed_threshold!r} must be a positive speed")
-        if not np.isfinite(self.min_pause) or self.min_pause <= 0:
-            raise ValueError(f"min_pause: {self.min_pause!r} must be a positive duration in seconds")
-        if int(self.min_length) != self.min_length or self.min_length < 2:
-            raise ValueError(f"min_length: {self.min_length!r} must be an integer of at least 2 samples")
-        if not np.isfinite(self.window) or self.window <= 0:
-            raise ValueError(f"window: {self.window!r} must be a positive duration in seconds")
+        if not np.isfinite(self.min_pause) or not 0 < self.min_pause <= MAX_SEGMENT_SECONDS:
+            raise ValueError(f"min_pause: {self.min_pause!r} must be a positive duration of at most "
+                             f"{MAX_SEGMENT_SECONDS:g} s")
+        if int(self.min_length) != self.min_length or not 2 <= self.min_length <= MAX_MIN_LENGTH:
+            raise ValueError(f"min_length: {self.min_length!r} must be an integer of 2 to {MAX_MIN_LENGTH} samples")
+        if not np.isfinite(self.window) or not 0 < self.window <= MAX_SEGMENT_SECONDS:
+            raise ValueError(f"window: {self.window!r} must be a positive duration of at most "
+                             f"{MAX_SEGMENT_SECONDS:g} s")
 
 
 def windowed_speed(t: np.ndarray, positions: np.ndarray, window: float) -> np.ndarray:
