@@ -83,9 +83,12 @@ def load_yaml(text: str, limits: Limits = REQUEST_LIMITS) -> Any:
 
     if len(text) > limits.max_chars:
         raise ParseError(f"{len(text)} characters; at most {limits.max_chars}")
+    if _bracket_depth(text, _YAML_QUOTED) > limits.max_depth:  # before the scanner, which is slow on these
+        raise ParseError(f"nested deeper than {limits.max_depth} levels")
+    loader = yaml.SafeLoader  # not CSafeLoader: LibYAML's error positions differ, and it is not everywhere
     depth = nodes = 0
     try:
-        for event in yaml.parse(text, Loader=yaml.SafeLoader):
+        for event in yaml.parse(text, Loader=loader):
             if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None) is not None:
                 raise ParseError(_at(event, "YAML anchors and aliases (& and *) are not accepted"))
             if isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
@@ -98,9 +101,9 @@ def load_yaml(text: str, limits: Limits = REQUEST_LIMITS) -> Any:
                 nodes += 1
                 if nodes > limits.max_nodes:
                     raise ParseError(f"more than {limits.max_nodes} values")
-            if isinstance(event, yaml.ScalarEvent) and event.style is None and _long_integer(event.value, limits):
+            if isinstance(event, yaml.ScalarEvent) and not event.style and _long_integer(event.value, limits):
                 raise ParseError(_at(event, f"an integer of more than {limits.max_int_digits} digits"))
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=loader)  # noqa: S506 — the safe loader
     except yaml.YAMLError as exc:
         where = getattr(exc, "problem_mark", None)
         position = f" at line {where.line + 1}, column {where.column + 1}" if where is not None else ""
@@ -126,13 +129,19 @@ def _at(event: Any, problem: str) -> str:
 
 # ---------------------------------------------------------------------- JSON
 _STRINGS = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)
+_YAML_QUOTED = re.compile(r'"(?:[^"\\]|\\.)*"|\'(?:[^\']|\'\')*\'|#[^\n]*', re.DOTALL)
 
 
 def json_depth(text: str) -> int:
     """The deepest nesting of ``[`` and ``{`` in JSON text (strings skipped)."""
+    return _bracket_depth(text, _STRINGS)
+
+
+def _bracket_depth(text: str, skipped: re.Pattern[str]) -> int:
+    """The deepest nesting of ``[`` and ``{`` outside the spans ``skipped`` matches (quoted strings)."""
     import numpy as np
 
-    brackets = re.sub(r"[^\[\]{}]", "", _STRINGS.sub("", text)).encode("ascii")
+    brackets = re.sub(r"[^\[\]{}]", "", skipped.sub("", text)).encode("ascii")
     if not brackets:
         return 0
     codes = np.frombuffer(brackets, dtype=np.uint8)

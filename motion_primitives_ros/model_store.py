@@ -38,7 +38,7 @@ from .bounded import FILE_LIMITS, ParseError, brief, clip, load_json
 from .encoders import ENCODERS, EncoderError, Model, model_from_dict
 from .encoders.base import MAX_DURATION_S
 from .files import TEMP_PREFIX, sync_folder, write_atomically
-from .sanity import DivergenceError, Envelope, check_trajectory
+from .sanity import MAX_ABS_POSITION, DivergenceError, Envelope, check_trajectory
 
 STORE_FORMAT = "motion_primitives_ros.stored_model"
 STORE_FORMAT_VERSION = 1
@@ -219,6 +219,12 @@ def check_model(stored: StoredModel) -> None:
     if not (math.isfinite(demos.sample_period) and 0 < demos.sample_period <= demos.typical_duration):
         raise ModelStoreError(f"model.demonstrations.sample_period: {demos.sample_period!r} s is not within "
                               "the typical duration")
+    for name, ends in (("starts", demos.starts), ("goals", demos.goals)):
+        if np.abs(ends).max(initial=0.0) > MAX_ABS_POSITION:
+            raise ModelStoreError(f"model.demonstrations.{name}: beyond ±{MAX_ABS_POSITION:g} (metres or joint units)")
+    extent = np.array([stored.metadata.extent_lower, stored.metadata.extent_upper])
+    if extent.size and np.abs(extent).max() > MAX_ABS_POSITION:
+        raise ModelStoreError(f"metadata.extent_lower/extent_upper: beyond ±{MAX_ABS_POSITION:g}")
     parameters = model.num_parameters
     if not 0 <= int(parameters) <= INT64_MAX:
         raise ModelStoreError(f"model: {brief(parameters)} parameters is out of range")

@@ -25,6 +25,8 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
+#: Largest coordinate (metres or joint units) a start, goal or stored demonstration end may have.
+MAX_ABS_POSITION = 1e6
 #: Smallest span (metres or joint units) an envelope is given, for still demonstrations.
 MIN_SPAN = 1e-3
 #: How far beyond the envelope (in spans) a trajectory may go.

@@ -40,7 +40,7 @@ from .model_store import (
     MODEL_ID_PATTERN, ModelMetadata, ModelStore, ModelStoreError, StoredModel, check_model_id,
 )
 from .resources import bags_dir
-from .sanity import DivergenceError, Envelope, check_fit, check_trajectory
+from .sanity import MAX_ABS_POSITION, DivergenceError, Envelope, check_fit, check_trajectory
 from .trajectory import Trajectory, TrajectoryError
 
 LOG = logging.getLogger(__name__)
@@ -52,7 +52,6 @@ MAX_MESSAGE_CHARS = 4096
 MAX_RMSE_DEMOS = 64
 SEGMENTATION_KEY = "segmentation"
 IDENTITY_QUATERNION = (0.0, 0.0, 0.0, 1.0)
-MAX_ABS_POSITION = 1e6
 
 
 class RequestError(ValueError):

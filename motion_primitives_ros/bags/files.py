@@ -43,9 +43,11 @@ from .model import BagError
 
 BAG_SUFFIXES = (".mcap", ".db3")
 MAX_METADATA_BYTES = 1 << 20
-#: Largest uncompressed MCAP chunk (bytes) and largest uncompressed/compressed ratio.
-MAX_CHUNK_BYTES = 256 << 20
-MAX_CHUNK_RATIO = 1000
+#: Largest uncompressed MCAP chunk (bytes) and largest uncompressed/compressed ratio: writers
+#: use chunks of about 1 MB, and recorded messages compress far less than 200 times; rosbags
+#: walks a chunk's records one by one in Python, so the size also bounds the time of one chunk.
+MAX_CHUNK_BYTES = 32 << 20
+MAX_CHUNK_RATIO = 200
 _METADATA_LIMITS = Limits(max_chars=MAX_METADATA_BYTES, max_depth=16, max_nodes=200_000,
                           max_int_digits=FILE_LIMITS.max_int_digits)
 _PROC_FD = Path("/proc/self/fd")
