@@ -22,7 +22,7 @@ import numpy as np
 from .cli import CommandError
 from .encoders import ENCODERS
 from .files import write_atomically
-from .model_store import ModelStoreError, StoredModel, check_model_id
+from .model_store import ModelStoreError, StoredModel, check_model_id, read_model_file
 from .service import (
     GeneralizeRequest, LearnRequest, ModelInfo, RequestError, ServiceSettings, generate, learn_model,
 )
@@ -100,17 +100,12 @@ def run_learn(args: argparse.Namespace) -> int:
 
 
 def load_model_file(path: str | Path) -> StoredModel:
+    """The model in a file written by ``learn --out``, read and validated as the store reads its own."""
     path = Path(path)
     try:
-        document = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise CommandError(f"{path}: cannot read ({exc.strerror})") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise CommandError(f"{path}: not a model file (corrupt JSON: {exc})") from None
-    try:
-        return StoredModel.from_document(document, document.get("model_id") if isinstance(document, dict) else "")
+        return read_model_file(path)
     except ModelStoreError as exc:
-        raise CommandError(f"{path}: {exc}") from None
+        raise CommandError(f"{path}: not a model file ({exc})") from None
 
 
 def run_generate(args: argparse.Namespace) -> int:

@@ -267,16 +267,24 @@ def read_regular_file(path: Path, limit: int = MAX_MODEL_FILE_BYTES) -> bytes:
         os.close(descriptor)
 
 
-def read_model_file(path: Path, model_id: str) -> StoredModel:
-    """The validated model in the file at ``path`` (module docstring), else a :class:`ModelStoreError`."""
+def read_document(path: Path) -> Any:
+    """The JSON document in the regular file at ``path``, parsed within the file limits."""
     try:
         text = read_regular_file(path).decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ModelStoreError(f"unreadable ({exc})") from None
     try:
-        document = load_json(text, FILE_LIMITS)
+        return load_json(text, FILE_LIMITS)
     except ParseError as exc:
         raise ModelStoreError(f"{exc}" if str(exc).startswith("corrupt JSON") else f"corrupt JSON ({exc})") from None
+
+
+def read_model_file(path: Path, model_id: str | None = None) -> StoredModel:
+    """The validated model in the file at ``path`` (module docstring), else a :class:`ModelStoreError`.
+    ``model_id`` None takes the document's own id (a file outside a store)."""
+    document = read_document(path)
+    if model_id is None:
+        model_id = document.get("model_id") if isinstance(document, dict) else ""
     try:
         return StoredModel.from_document(document, model_id)
     except ModelStoreError:

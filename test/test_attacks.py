@@ -68,29 +68,41 @@ def service(tmp_path_factory) -> MotionPrimitivesService:
 
 
 # ---------------------------------------------------------------------- 1. divergent fits
-@pytest.mark.parametrize("encoder, kernels", [("ocp", 40), ("ocp", 50), ("ocp", 30)])
-def test_a_diverging_fit_is_refused_naming_k_and_suggesting_a_smaller_one(service, encoder, kernels):
-    """OCP with many kernels diverges on the sample bag: learn refuses it, naming K, and stores nothing."""
+@pytest.mark.parametrize("encoder, kernels", [("ocp", 30), ("ocp", 40), ("dmp", 45)])
+def test_a_diverging_fit_is_refused_naming_k_and_suggesting_a_smaller_one(service, monkeypatch, encoder, kernels):
+    """With the old ill-conditioned solves back, the diverging fit is refused naming K, and nothing is stored."""
+    from motion_primitives_ros.encoders import dmp, tracking
+
+    monkeypatch.setattr(tracking, "EXACT_PARTICULAR_DEGREE", 10**6)  # the exact polynomial particular solution
+    monkeypatch.setattr(dmp, "DELTA_RCOND", 0.0)  # the plain K×K solve
     answer = service.learn(LearnRequest(**POT, encoder=encoder, num_kernels=kernels, model_id="diverged"))
     assert not answer.success and answer.model is None
     assert answer.message.startswith(f"num_kernels: the {encoder} fit with K = {kernels} diverged ("), answer.message
-    assert "try a smaller num_kernels (e.g. K = " in answer.message
+    assert f"try a smaller num_kernels (e.g. K = {kernels // 2})" in answer.message
     assert "diverged" not in service.store.ids()
 
 
-@pytest.mark.parametrize("kernels", [25, 30, 40, 50])
-def test_dmp_fits_with_many_kernels_no_longer_diverge(service, kernels):
-    """The conditioned δ-rule solve keeps DMP fits up to K = 50 as close as K = 10 (the old solve reached 156 m)."""
-    answer = service.learn(LearnRequest(**POT, encoder="dmp", num_kernels=kernels, model_id=f"dmp{kernels}"))
+@pytest.mark.parametrize("encoder, kernels", [("dmp", 25), ("dmp", 30), ("dmp", 40), ("dmp", 50),
+                                              ("ocp", 25), ("ocp", 30), ("ocp", 40), ("ocp", 50)])
+def test_fits_with_many_kernels_no_longer_diverge(service, encoder, kernels):
+    """The conditioned solves keep DMP and OCP fits up to K = 50 close (the old ones reached 156 m and 2e41 m)."""
+    answer = service.learn(LearnRequest(**POT, encoder=encoder, num_kernels=kernels, model_id=f"{encoder}{kernels}"))
     assert answer.success, answer.message
-    assert answer.model.training_rmse < 0.01
-    service.delete(f"dmp{kernels}")
+    assert answer.model.training_rmse < (0.01 if kernels <= 40 else 0.05)
+    stored = service.store.get(f"{encoder}{kernels}")
+    start, goal = stored.model.demos.starts[0], stored.model.demos.goals[0] + 0.02
+    result = service.generalize(GeneralizeRequest(model_id=f"{encoder}{kernels}", start_positions=list(start),
+                                                  goal_positions=list(goal))).trajectory
+    np.testing.assert_allclose(result.positions[[0, -1]], [start, goal], atol=1e-3)
+    assert np.abs(result.positions).max() < 1.0
+    service.delete(f"{encoder}{kernels}")
 
 
 def diverging_stored_model(model_id: str = "bad") -> StoredModel:
-    """An OCP K = 40 model fitted outside the service (no bound applied), as a damaged store could hold."""
+    """A DMP whose weights were multiplied by 1e12, as a damaged store could hold (no bound applied on save)."""
     demos = [d.trajectory for d in read_demonstrations(SAMPLE_BAG, action="put_on_top", participant="p01")]
-    model = make_encoder("ocp", 40).fit(demos)
+    fitted = make_encoder("dmp", 5).fit(demos)
+    model = type(fitted)(fitted.encoder, fitted.demos, np.array(fitted.parameters) * 1e12)
     metadata = ModelMetadata(frame_id="table", joint_names=("x", "y", "z"), cartesian=True,
                              num_demonstrations=len(demos), training_rmse=0.001, created_ns=1)
     return StoredModel(model_id, model, metadata)
@@ -487,39 +499,58 @@ def test_training_rmse_regenerates_a_bounded_sample(monkeypatch):
     assert sample[0] is demos[0] and sample[-1] is demos[-1] and len({id(d) for d in sample}) == len(sample)
 
 
-def test_concurrent_seds_fits_restore_the_blas_thread_count():
-    """Overlapping single-thread BLAS contexts (A in, B in, A out, B out) leave the original count behind."""
+def test_concurrent_seds_fits_restore_the_blas_thread_count(monkeypatch):
+    """Overlapping single-thread BLAS contexts (A in, B in, A out, B out) limit once and restore once, after B."""
     from threadpoolctl import threadpool_info
 
-    from motion_primitives_ros.encoders.seds import _single_threaded_blas
+    from motion_primitives_ros.encoders import seds
 
-    def blas_threads() -> list[int]:
-        return [entry["num_threads"] for entry in threadpool_info() if entry["user_api"] == "blas"]
+    events: list[str] = []
 
-    before = blas_threads()
+    class Limiter:
+        def restore_original_limits(self) -> None:
+            events.append("restore")
+
+    class Controller:
+        def limit(self, limits: int, user_api: str) -> Limiter:
+            events.append(f"limit {limits} {user_api}")
+            return Limiter()
+
+    blas = seds._SingleThreadedBlas()
+    blas._controller = Controller()
+    monkeypatch.setattr(seds, "_BLAS", blas)
     a_in, b_in, a_out = threading.Event(), threading.Event(), threading.Event()
-    seen = []
 
     def first():
-        with _single_threaded_blas():
+        with seds._single_threaded_blas():
             a_in.set()
             b_in.wait(5)
+        events.append("A out")
         a_out.set()
 
     def second():
         a_in.wait(5)
-        with _single_threaded_blas():
+        with seds._single_threaded_blas():
             b_in.set()
             a_out.wait(5)
-            seen.append(blas_threads())
+        events.append("B out")
 
     threads = [threading.Thread(target=first), threading.Thread(target=second)]
     for thread in threads:
         thread.start()
     for thread in threads:
         thread.join(10)
-    assert seen and all(count == 1 for count in seen[0])  # still limited while B runs after A left
-    assert blas_threads() == before
+    assert events == ["limit 1 blas", "A out", "restore", "B out"]
+    # and with the real controller, concurrent fits leave the count this thread sees unchanged
+    monkeypatch.undo()
+    before = [entry["num_threads"] for entry in threadpool_info() if entry["user_api"] == "blas"]
+    workers = [threading.Thread(target=lambda: make_encoder("seds", 2, max_restarts=0).fit(
+        [d.trajectory for d in labeled("s", count=1)])) for _ in range(2)]
+    for worker in workers:
+        worker.start()
+    for worker in workers:
+        worker.join(60)
+    assert [entry["num_threads"] for entry in threadpool_info() if entry["user_api"] == "blas"] == before
 
 
 def test_every_failure_message_is_bounded(service):

@@ -75,6 +75,26 @@ def particular_solution(coefficients: np.ndarray, duration: float, weights: Trac
     return np.linalg.solve(operator, (weights.q1 * np.eye(size) - weights.q2 * second) @ coefficients)
 
 
+#: Highest Chebyshev degree whose polynomial particular solution is computed exactly.
+EXACT_PARTICULAR_DEGREE = SAMPLED_DEGREE
+
+
+def _bounded_particular_solution(coefficients: np.ndarray, duration: float, weights: TrackingWeights) -> np.ndarray:
+    """The particular solution, exact up to :data:`EXACT_PARTICULAR_DEGREE`, and the reference
+    itself above it.
+
+    The exact polynomial solution of a high-degree reference holds terms ``(q2/q1)^k r^(2k)``
+    that the exponential modes cancel, far beyond float64 (K = 40 gave positions of 1e23 m).
+    In frequency terms the operator maps ``r`` to ``p = r (1 − Rω⁴ / (q1 + q2ω² + Rω⁴))``,
+    so for the high-degree part ``p = r`` to a relative ``Rω⁴/q1``, about 1e-5 for a degree
+    of 50 over a second with the paper's weights; the boundary modes still make start and
+    goal exact."""
+    size = EXACT_PARTICULAR_DEGREE + 1
+    if coefficients.shape[0] <= size:
+        return particular_solution(coefficients, duration, weights)
+    return np.vstack([particular_solution(coefficients[:size], duration, weights), coefficients[size:]])
+
+
 def track_chebyshev(
     coefficients: np.ndarray,
     t: np.ndarray,
@@ -102,7 +122,7 @@ def track_chebyshev(
     start_velocity = zeros if start_velocity is None else np.asarray(start_velocity, dtype=np.float64)
     goal_velocity = zeros if goal_velocity is None else np.asarray(goal_velocity, dtype=np.float64)
 
-    particular = particular_solution(coefficients, duration, weights)
+    particular = _bounded_particular_solution(coefficients, duration, weights)
     particular_velocity = chebyshev.chebder(particular, axis=0) * (2.0 / duration)
     ends = np.array([-1.0, 1.0])
     p_ends = chebyshev.chebval(ends, particular).T  # (2, D)
