@@ -84,11 +84,11 @@ def _bounded_particular_solution(coefficients: np.ndarray, duration: float, weig
     itself above it.
 
     The exact polynomial solution of a high-degree reference holds terms ``(q2/q1)^k r^(2k)``
-    that the exponential modes cancel, far beyond float64 (K = 40 gave positions of 1e23 m).
-    In frequency terms the operator maps ``r`` to ``p = r (1 − Rω⁴ / (q1 + q2ω² + Rω⁴))``,
-    so for the high-degree part ``p = r`` to a relative ``Rω⁴/q1``, about 1e-5 for a degree
-    of 50 over a second with the paper's weights; the boundary modes still make start and
-    goal exact."""
+    that the exponential modes cancel, far beyond what float64 can carry. In frequency terms
+    the operator maps ``r`` to ``p = r (1 − Rω⁴ / (q1 + q2ω² + Rω⁴))``, so for the
+    high-degree part ``p = r`` up to the relative ``Rω⁴/q1``, negligible with the paper's
+    weights at the frequencies a degree-50 series over a movement holds; the boundary modes
+    still make start and goal exact."""
     size = EXACT_PARTICULAR_DEGREE + 1
     if coefficients.shape[0] <= size:
         return particular_solution(coefficients, duration, weights)
