@@ -172,16 +172,19 @@ def bag_dirs(tally: Tally, folder: Path) -> None:
 
     flipper = threading.Thread(target=flip, daemon=True)
     flipper.start()
+    outcomes: Counter[str] = Counter()
     try:
         for index in range(400):
             answer = service.learn(LearnRequest(bag_path=str(link), encoder="ocp", num_kernels=3, model_id=f"r{index}"))
             leaked = answer.success and answer.model.num_demonstrations == 5  # the secret bag has 5, the good 3
             tally.check("3 racing symlink swaps", not leaked and "internal error" not in answer.message, answer.message)
+            outcomes["leaked" if leaked else "learned the allowed bag" if answer.success else "refused"] += 1
             if answer.success:
                 service.delete(f"r{index}")
     finally:
         stop.set()
         flipper.join()
+    print(f"   400 learns of a link flipped between an allowed and an outside bag: {dict(outcomes)}")
 
 
 def hangs(tally: Tally, folder: Path) -> None:
