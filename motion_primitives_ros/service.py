@@ -439,7 +439,11 @@ def training_rmse(model: Any, demos: Sequence[Trajectory]) -> float:
     over at most :data:`MAX_RMSE_DEMOS` of them (:func:`rmse_sample`), so that the cost of a
     learn stays linear in the number of demonstrations."""
     sample = rmse_sample(demos)
-    return float(np.median([rmse(r, d.positions) for r, d in zip(reproductions(model, sample), sample)]))
+    return _median_rmse(reproductions(model, sample), sample)
+
+
+def _median_rmse(generated: Sequence[np.ndarray], demos: Sequence[Trajectory]) -> float:
+    return float(np.median([rmse(r, d.positions) for r, d in zip(generated, demos)]))
 
 
 def checked_fit_error(model: Any, demos: Sequence[Trajectory], encoder: str, num_kernels: int,
@@ -448,7 +452,7 @@ def checked_fit_error(model: Any, demos: Sequence[Trajectory], encoder: str, num
     envelope = Envelope.of(d.positions for d in demos)
     sample = rmse_sample(demos)
     generated = reproductions(model, sample)
-    error = float(np.median([rmse(r, d.positions) for r, d in zip(generated, sample)]))
+    error = _median_rmse(generated, sample)
     try:
         check_fit(generated, [d.positions for d in sample], error, envelope, units)
     except DivergenceError as exc:
