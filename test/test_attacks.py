@@ -200,6 +200,19 @@ def test_a_percent_encoded_db3_name_opens_only_itself(sandbox):
     assert not answer.success and "corrupt or truncated bag" in answer.message, answer.message
 
 
+def test_a_db3_is_read_from_a_copy_of_its_descriptor(sandbox):
+    """A bare .db3 is staged as a copy read from the verified descriptor, not as a path SQLite would resolve."""
+    allowed, _, _ = sandbox
+    bag = write_bag(allowed / "db", [("/p", "nav_msgs/msg/Path", NS, path_message(
+        [NS, 2 * NS, 3 * NS], [(0, 0, 0), (1, 0, 0), (2, 0, 0)]))], storage="sqlite3")
+    db3 = next(bag.glob("*.db3"))
+    with bag_files.staged_bag(db3, [allowed.resolve()]) as staged:
+        assert not staged.is_symlink() and staged.read_bytes() == db3.read_bytes()
+        assert staged.name == "bag.db3" and not staged.is_relative_to(allowed)
+    demos = read_demonstrations(db3, allowed=[allowed.resolve()])
+    assert len(demos) == 1 and demos[0].trajectory.num_samples == 3
+
+
 def test_a_symlink_swapped_in_while_opening_is_not_followed(sandbox, monkeypatch):
     """The file replaced by a symlink between the check and the open, or a folder replaced by one, is refused."""
     allowed, outside, _ = sandbox
