@@ -67,6 +67,7 @@ from visualization_msgs.msg import MarkerArray
 
 from motion_primitives_ros import conversions as cv
 from motion_primitives_ros.encoders import ENCODERS
+from motion_primitives_ros.encoders.base import MAX_DURATION_S, MAX_NUM_SAMPLES
 from motion_primitives_ros.service import (
     GeneratedTrajectory, LearnCancelled, LearnProgress, MotionPrimitivesService, ServiceSettings, parse_parameters_yaml,
 )
@@ -192,9 +193,9 @@ class MotionPrimitivesNode(Node):
         max_rate = self.declare_parameter("max_rate", 1000.0, _descriptor(
             "highest sample rate a generalize request may ask for (Hz)", floats=(1.0, 10000.0))).value
         max_duration = self.declare_parameter("max_duration", 600.0, _descriptor(
-            "longest duration a generalize request may ask for (s)", floats=(0.01, 86400.0))).value
+            "longest duration a generalize request may ask for (s)", floats=(0.01, MAX_DURATION_S))).value
         max_samples = self.declare_parameter("max_samples", 100000, _descriptor(
-            "most samples one generalization may have", integers=(2, 10_000_000))).value
+            "most samples one generalization may have", integers=(2, MAX_NUM_SAMPLES))).value
         controller_action = self.declare_parameter("controller_action", "", _descriptor(
             "control_msgs/action/FollowJointTrajectory server that generalize requests with execute send "
             "joint-space results to, e.g. /joint_trajectory_controller/follow_joint_trajectory; empty = none")).value
@@ -208,7 +209,7 @@ class MotionPrimitivesNode(Node):
                 "parameters_yaml, e.g. '{exact_boundaries: true}'")).value
             hyperparameters[name] = parse_parameters_yaml(text, f"hyperparameters.{name}")
         return ServiceSettings(
-            model_dir=Path(model_dir), allowed_bag_dirs=tuple(Path(d) for d in allowed if d),
+            model_dir=model_dir, allowed_bag_dirs=tuple(Path(d) for d in allowed if d),  # "" is refused there
             default_encoder=default_encoder, default_num_kernels=int(default_kernels),
             hyperparameters=hyperparameters, frame_id=frame_id, default_rate=float(default_rate),
             max_rate=float(max_rate), max_duration=float(max_duration), max_samples=int(max_samples),
