@@ -12,14 +12,10 @@ from typing import Sequence
 
 import numpy as np
 
+from .encoders.tracking import minimum_jerk  # Flash & Hogan's profile, 0 → 1 on [0, 1]
 from .trajectory import Trajectory
 
 VERTICAL = np.array([0.0, 0.0, 1.0])
-
-
-def minimum_jerk(phase: np.ndarray) -> np.ndarray:
-    """Flash & Hogan's minimum-jerk position profile, 0 → 1 on phase ∈ [0, 1]."""
-    return phase**3 * (10.0 - 15.0 * phase + 6.0 * phase**2)
 
 
 def bump(phase: np.ndarray, peak: float = 0.5, order: float = 6.0) -> np.ndarray:

@@ -8,6 +8,7 @@ import pytest
 
 from motion_primitives_ros import EncoderError, Trajectory, make_encoder, model_from_dict
 from motion_primitives_ros.encoders.promp import basis_functions, basis_variance
+from motion_primitives_ros.encoders.base import movement_extent
 from motion_primitives_ros.metrics import human_variance, rmse
 from motion_primitives_ros.synthetic import TABLE_START, human_like_set, repetitions
 
@@ -96,7 +97,7 @@ def test_weight_gaussian_is_the_sample_mean_and_covariance_plus_the_prior(moveme
     per_demo = np.array([m.weight_mean for m in encoder.fit_each(movements[:8])])
     model = encoder.fit(movements[:8])
     np.testing.assert_allclose(model.weight_mean, per_demo.mean(axis=0), atol=1e-14)
-    np.testing.assert_allclose(model.weight_covariance - encoder.prior(3), np.cov(per_demo.T, bias=True),
+    np.testing.assert_allclose(model.weight_covariance - encoder.prior(3, movement_extent(movements[:8])), np.cov(per_demo.T, bias=True),
                                atol=1e-14)
     assert np.linalg.eigvalsh(model.weight_covariance)[0] > 0.0  # 8 demos < 15 weights: regular anyway
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-from .base import MODEL_FORMAT, MODEL_FORMAT_VERSION, DemoSummary, Encoder, EncoderError, Model
+from .base import MODEL_FORMAT, MODEL_FORMAT_VERSION, READABLE_FORMAT_VERSIONS, DemoSummary, Encoder, EncoderError, Model
 from .dmp import DMPEncoder, DMPModel
 from .ocp import OCPEncoder, OCPModel
 from .tbgmr import TBGMREncoder, TBGMRModel
@@ -12,7 +12,7 @@ from .tpgmm import TPGMMEncoder, TPGMMModel
 from .promp import ProMPEncoder, ProMPModel
 from .seds import SEDSEncoder, SEDSModel
 
-#: name → (encoder class, model class). Other frameworks register here as they land.
+#: name → (encoder class, model class).
 ENCODERS: dict[str, tuple[type[Encoder], type[Model]]] = {
     "dmp": (DMPEncoder, DMPModel),
     "ocp": (OCPEncoder, OCPModel),
@@ -36,16 +36,36 @@ def model_from_dict(data: Mapping[str, Any]) -> Model:
         raise EncoderError(f"model: expected a mapping, got {type(data).__name__}")
     if data.get("format") != MODEL_FORMAT:
         raise EncoderError(f"format: expected {MODEL_FORMAT!r}, got {data.get('format')!r}")
-    if data.get("version") != MODEL_FORMAT_VERSION:
+    if data.get("version") not in READABLE_FORMAT_VERSIONS:
         raise EncoderError(
-            f"version: {data.get('version')!r} is not supported; this release reads {MODEL_FORMAT_VERSION}"
+            f"version: {data.get('version')!r} is not supported; this release reads "
+            f"{', '.join(map(str, READABLE_FORMAT_VERSIONS))} (writes {MODEL_FORMAT_VERSION})"
         )
     for key in ("encoder", "num_kernels", "hyperparameters", "demonstrations", "state"):
         if key not in data:
             raise EncoderError(f"{key}: missing from the model")
-    encoder = make_encoder(data["encoder"], data["num_kernels"], **dict(data["hyperparameters"]))
+    hyperparameters = dict(data["hyperparameters"])
+    if data["version"] == 1:
+        hyperparameters = _from_format_1(data["encoder"], hyperparameters)
+    encoder = make_encoder(data["encoder"], data["num_kernels"], **hyperparameters)
     model_class = ENCODERS[data["encoder"]][1]
     return model_class._from_state(encoder, DemoSummary.from_state(data["demonstrations"]), data["state"])
+
+
+#: Hyperparameters added with format 2, at the values that give format 1's behaviour (a
+#: format-1 file stores every other hyperparameter itself, so it generates as it did).
+FORMAT_1_BEHAVIOUR: dict[str, dict[str, Any]] = {
+    "seds": {"reproduction_tolerance": "paper", "goal_tolerance": "paper", "timing": "fixed"},
+}
+
+
+def _from_format_1(encoder: str, hyperparameters: dict[str, Any]) -> dict[str, Any]:
+    """Format-1 hyperparameters in format-2 terms: the keys added since at format 1's
+    behaviour, and tbGMR's ``regularization: null`` (then: the per-K table) as ``"paper"``."""
+    migrated = {**FORMAT_1_BEHAVIOUR.get(encoder, {}), **hyperparameters}
+    if encoder == "tbgmr" and migrated.get("regularization") is None:
+        migrated["regularization"] = "paper"
+    return migrated
 
 
 __all__ = ["ENCODERS", "Encoder", "EncoderError", "Model", "make_encoder", "model_from_dict"]

@@ -11,8 +11,11 @@ demonstration to start at 0 (so a goal is a displacement ``g_n − y0_n``):
 - ``endpoint`` (appendix): the closest demonstration alone, with the goal changed.
 
 Dimensions the generalization does not change — the demonstrations' displacements spread
-less than ``changed_threshold`` (2 cm by default) — get the unweighted mean in ``goal``
-and ``distance``: their spread is demonstration variance, not a changed situation.
+less than ``changed_threshold`` — get the unweighted mean in ``goal`` and ``distance``:
+their spread is demonstration variance, not a changed situation. ``changed_threshold``
+``"auto"`` (default) is :data:`RELATIVE_CHANGED_THRESHOLD` · E, E the demonstrations'
+extent (:func:`.base.movement_extent`); ``"paper"`` the paper's absolute 2 cm; a number is
+taken in data units.
 """
 
 from __future__ import annotations
@@ -21,13 +24,18 @@ from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
-from .base import DemoSummary, Encoder, EncoderError, Hyperparameter, Model, decode_array, encode_array
+from .base import AUTO, DemoSummary, Encoder, EncoderError, Hyperparameter, Model, decode_array, encode_array
 
 METHODS = ("goal", "distance", "endpoint")
+#: ``changed_threshold="auto"``: this fraction of the extent E (2 cm of a 20 cm movement).
+RELATIVE_CHANGED_THRESHOLD = 0.1
+PAPER_CHANGED_THRESHOLD_M = 0.02
 
 GENERALIZATION = Hyperparameter("goal", "how per-demo parameters are combined", choices=METHODS)
 CHANGED_THRESHOLD = Hyperparameter(
-    0.02, "spread of demo displacements (m) below which a dimension is left unweighted", minimum=0.0
+    AUTO, "spread of demo displacements below which a dimension is left unweighted: 'auto' 0.1·E "
+    "(E the demonstrations' extent), 'paper' 0.02 m, or a number (data units)", minimum=0.0,
+    relative=RELATIVE_CHANGED_THRESHOLD, paper=PAPER_CHANGED_THRESHOLD_M,
 )
 
 
@@ -94,7 +102,7 @@ class AveragingModel(Model):
             self.demos.goals - self.demos.starts,
             goal - start,
             self.hyperparameters["generalization"],
-            self.hyperparameters["changed_threshold"],
+            self.length("changed_threshold"),
         )
 
     def _generate(self, start: np.ndarray, goal: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -13,20 +13,35 @@ Timing rules of ``generate`` (DESIGN §9):
 - both: ``num_samples`` evenly spaced over ``duration``;
 - neither: the model's typical (median) demonstration duration; with no start and no goal
   either, the first training demonstration's own times (reconstruction).
+
+Defaults serve a robot (DESIGN §4.6): ``exact_boundaries`` is on, so ``generate(start,
+goal)`` starts and ends at the requested points for every encoder (the boundary-exact
+tracking of :mod:`.tracking`, or what the encoder does instead, see its docstring);
+:meth:`Model.generation` also returns the raw model output and how its ends were met.
+
+Scale-free defaults: a length-valued hyperparameter (a regularization, a prior, a
+threshold, a tolerance) defaults to ``"auto"``, resolved against the demonstrations'
+extent E (:func:`movement_extent`: the median over demonstrations of the largest
+per-dimension range of its samples) as ``relative · E^power`` — so a 4 cm shape, a 2 m
+move and joint angles in radians are encoded alike. ``"paper"`` selects the paper's
+absolute value (metres), and a number is taken as it is (data units).
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Any, ClassVar, Mapping, Sequence
+from typing import Any, Callable, ClassVar, Mapping, Sequence
 
 import numpy as np
 
 from ..trajectory import Trajectory, TrajectoryError
 
 MODEL_FORMAT = "motion_primitives_ros.model"
-MODEL_FORMAT_VERSION = 1
+#: Version 2 added ``demonstrations.extent`` and the ``"auto"`` / ``"paper"`` values;
+#: version 1 files (all hyperparameters numbers) are read unchanged.
+MODEL_FORMAT_VERSION = 2
+READABLE_FORMAT_VERSIONS = (1, 2)
 MAX_NUM_SAMPLES = 1_000_000
 MAX_DURATION_S = 3600.0
 
@@ -54,6 +69,21 @@ def decode_array(value: Mapping[str, Any], name: str) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------- demonstrations
+#: Floor of :func:`movement_extent` (data units), so that still demonstrations resolve
+#: ``"auto"`` values to something positive rather than 0.
+MIN_EXTENT = 1e-9
+
+
+def movement_extent(demos: Sequence[Trajectory]) -> float:
+    """E: the median over ``demos`` of max_d (max_i x_id − min_i x_id), the largest
+    per-dimension range of a demonstration's samples (data units), at least MIN_EXTENT.
+
+    The one length scale every ``"auto"`` hyperparameter is derived from (DESIGN §4.6).
+    """
+    ranges = [float(np.max(np.ptp(demo.positions, axis=0))) for demo in demos]
+    return max(float(np.median(ranges)), MIN_EXTENT)
+
+
 def check_demos(demos: Sequence[Trajectory] | Trajectory, min_samples: int, reason: str) -> list[Trajectory]:
     """Validate a demonstration set: non-empty, all trajectories, one dimension, long enough."""
     if isinstance(demos, Trajectory):
@@ -84,6 +114,7 @@ class DemoSummary:
     durations: np.ndarray  # (N,)
     sample_period: float
     first_times: np.ndarray  # (n0,) the first demonstration's own sample times
+    extent: float  # E of movement_extent, what "auto" hyperparameters are resolved against
 
     @classmethod
     def of(cls, demos: Sequence[Trajectory]) -> "DemoSummary":
@@ -93,6 +124,7 @@ class DemoSummary:
             durations=np.array([d.duration for d in demos]),
             sample_period=float(np.median(np.concatenate([np.diff(d.t) for d in demos]))),
             first_times=np.array(demos[0].t),
+            extent=movement_extent(demos),
         )
 
     @property
@@ -114,6 +146,7 @@ class DemoSummary:
             "durations": encode_array(self.durations),
             "sample_period": self.sample_period,
             "first_times": encode_array(self.first_times),
+            "extent": self.extent,
         }
 
     @classmethod
@@ -125,6 +158,9 @@ class DemoSummary:
                 durations=decode_array(state["durations"], "demonstrations.durations"),
                 sample_period=float(state["sample_period"]),
                 first_times=decode_array(state["first_times"], "demonstrations.first_times"),
+                # Format 1 kept no extent (and had no "auto" values to resolve): the largest
+                # per-dimension range of the starts and goals stands in for it.
+                extent=float(state["extent"]) if "extent" in state else _endpoint_extent(state),
             )
         except KeyError as exc:
             raise EncoderError(f"demonstrations: missing field {exc}") from None
@@ -132,21 +168,58 @@ class DemoSummary:
             raise EncoderError("demonstrations: starts and goals must both have shape (N, D)")
         if not summary.sample_period > 0:
             raise EncoderError("demonstrations.sample_period: must be positive")
+        if not (np.isfinite(summary.extent) and summary.extent > 0):
+            raise EncoderError("demonstrations.extent: must be a positive number")
         return summary
 
 
+def _endpoint_extent(state: Mapping[str, Any]) -> float:
+    points = np.vstack([decode_array(state["starts"], "demonstrations.starts"),
+                        decode_array(state["goals"], "demonstrations.goals")])
+    return max(float(np.max(np.ptp(points, axis=0))), MIN_EXTENT)
+
+
 # ---------------------------------------------------------------------- hyperparameters
+AUTO = "auto"
+PAPER = "paper"
+
+
 @dataclass(frozen=True)
 class Hyperparameter:
-    """One hyperparameter: its default and a check returning an error text or None."""
+    """One hyperparameter: its default and a check returning an error text or None.
+
+    A length-valued one sets ``relative`` (and ``power``): ``"auto"`` then means
+    ``relative · E^power`` with E the demonstrations' extent (:func:`movement_extent`);
+    ``paper`` is the paper's absolute value, selected by ``"paper"``. :meth:`resolve`
+    turns either name, or a number, into the value used.
+    """
 
     default: Any
     description: str
     choices: tuple[Any, ...] | None = None
     minimum: float | None = None
     maximum: float | None = None
+    relative: float | None = None
+    power: int = 1
+    paper: float | Callable[[int], float] | None = None
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The named values accepted besides numbers."""
+        return ((AUTO,) if self.relative is not None else ()) + ((PAPER,) if self.paper is not None else ())
+
+    def resolve(self, value: Any, extent: float, num_kernels: int) -> float:
+        """The number ``value`` stands for, for demonstrations of extent E = ``extent``
+        (``paper`` may depend on K: then it is a function of ``num_kernels``)."""
+        if value == AUTO and self.relative is not None:
+            return float(self.relative * extent**self.power)
+        if value == PAPER and self.paper is not None:
+            return float(self.paper(num_kernels) if callable(self.paper) else self.paper)
+        return float(value)
 
     def validate(self, name: str, value: Any) -> Any:
+        if isinstance(value, str) and value in self.names:
+            return value
         if self.choices is not None:
             if value not in self.choices:
                 raise EncoderError(f"{name}: {value!r} is not one of {list(self.choices)}")
@@ -158,7 +231,8 @@ class Hyperparameter:
         if value is None and self.default is None:
             return None
         if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
-            raise EncoderError(f"{name}: expected a number, got {value!r}")
+            named = "".join(f" or {n!r}" for n in self.names)
+            raise EncoderError(f"{name}: expected a number{named}, got {value!r}")
         value = float(value)
         if not np.isfinite(value):
             raise EncoderError(f"{name}: must be finite, got {value!r}")
@@ -170,7 +244,8 @@ class Hyperparameter:
 
 
 EXACT_BOUNDARIES = Hyperparameter(
-    False, "track the mean with the boundary-exact LQR so start and goal are met exactly"
+    True, "meet the requested start and goal exactly: the boundary-exact LQR tracking of the output "
+    "(tbgmr: its shape moved onto the new ends); false: the raw model output (the paper's)"
 )
 
 
@@ -211,6 +286,11 @@ class Encoder(ABC):
         extra = "".join(f", {k}={v!r}" for k, v in changed.items())
         return f"make_encoder({self.name!r}, {self.num_kernels}{extra})"
 
+    def length(self, name: str, extent: float) -> float:
+        """Hyperparameter ``name`` resolved for demonstrations of extent ``extent``
+        (``"auto"``, ``"paper"`` or a number, see :class:`Hyperparameter`)."""
+        return self.hyperparameter_specs[name].resolve(self.hyperparameters[name], extent, self.num_kernels)
+
     @property
     def min_samples(self) -> int:
         """Fewest samples per demonstration that determine K kernels."""
@@ -226,6 +306,43 @@ class Encoder(ABC):
 
 
 # ---------------------------------------------------------------------- model
+#: How a generation met its ends (:attr:`Generation.boundary_step`).
+BOUNDARY_STEPS = ("none", "tracking", "moved")
+
+
+@dataclass(frozen=True, eq=False)
+class Generation:
+    """A generated trajectory, the raw model output it came from and how its ends were met.
+
+    ``boundary_step``: ``"none"`` (the raw output is the result: ``exact_boundaries`` off,
+    or an encoder exact by construction), ``"tracking"`` (the boundary-exact LQR of
+    :mod:`.tracking` on the raw output) or ``"moved"`` (tbGMR: the raw shape moved onto the
+    requested ends, :func:`.tracking.move_ends`). Errors are Euclidean, in data units.
+    """
+
+    trajectory: Trajectory
+    raw: Trajectory
+    start: np.ndarray
+    goal: np.ndarray
+    boundary_step: str
+
+    @property
+    def raw_start_error(self) -> float:
+        return float(np.linalg.norm(self.raw.positions[0] - self.start))
+
+    @property
+    def raw_goal_error(self) -> float:
+        return float(np.linalg.norm(self.raw.positions[-1] - self.goal))
+
+    @property
+    def start_error(self) -> float:
+        return float(np.linalg.norm(self.trajectory.positions[0] - self.start))
+
+    @property
+    def goal_error(self) -> float:
+        return float(np.linalg.norm(self.trajectory.positions[-1] - self.goal))
+
+
 class Model(ABC):
     """A fitted encoder: generation, parameter count and lossless persistence."""
 
@@ -252,6 +369,10 @@ class Model(ABC):
     def dim(self) -> int:
         return self.demos.dim
 
+    def length(self, name: str) -> float:
+        """Hyperparameter ``name`` resolved against the training demonstrations' extent."""
+        return self.encoder.length(name, self.demos.extent)
+
     @property
     @abstractmethod
     def num_parameters(self) -> int:
@@ -267,14 +388,30 @@ class Model(ABC):
         duration: float | None = None,
     ) -> Trajectory:
         """A trajectory from ``start`` to ``goal`` with the timing rules of the module doc."""
+        return self.generation(start, goal, num_samples=num_samples, duration=duration).trajectory
+
+    def generation(
+        self,
+        start: Sequence[float] | np.ndarray | None = None,
+        goal: Sequence[float] | np.ndarray | None = None,
+        *,
+        num_samples: int | None = None,
+        duration: float | None = None,
+    ) -> Generation:
+        """As :meth:`generate`, with the raw model output and how its ends were met."""
         start, goal, reconstruct = self.resolve_endpoints(start, goal)
         t = self.sample_times(num_samples=num_samples, duration=duration, reconstruct=reconstruct)
         result = self._generate(start, goal, t)
-        trajectory = result if isinstance(result, Trajectory) else Trajectory(t, result)
-        if self.hyperparameters["exact_boundaries"] and not self.boundary_exact:
-            trajectory = Trajectory(trajectory.t, self.exact_ends(trajectory.t, trajectory.positions, start, goal),
-                                    trajectory.covariances)
-        return trajectory
+        raw = result if isinstance(result, Trajectory) else Trajectory(t, result)
+        return self.meet_ends(raw, start, goal)
+
+    def meet_ends(self, raw: Trajectory, start: np.ndarray, goal: np.ndarray) -> Generation:
+        """The boundary step of ``exact_boundaries`` on a raw output: the boundary-exact
+        tracking, unless the encoder is exact by construction or the option is off."""
+        if not self.hyperparameters["exact_boundaries"] or self.boundary_exact:
+            return Generation(raw, raw, start, goal, "none")
+        positions = self.exact_ends(raw.t, raw.positions, start, goal)
+        return Generation(Trajectory(raw.t, positions, raw.covariances), raw, start, goal, "tracking")
 
     def resolve_endpoints(
         self, start: Sequence[float] | np.ndarray | None, goal: Sequence[float] | np.ndarray | None

@@ -12,7 +12,15 @@ damped) and α_z = 25. The amplitude ``a = g − y0`` scales the forcing term, w
 makes a changed goal scale the movement (the paper's put-on-top example); where
 ``|g − y0|`` is below ``scale_threshold`` the dimension is left unscaled (a = 1), since
 dividing by a near-zero displacement turns noise into huge weights that average badly
-(pydmps #5, movement_primitives #68).
+(pydmps #5, movement_primitives #68). ``scale_threshold`` ``"auto"`` (default) is
+:data:`RELATIVE_SCALE_THRESHOLD` · E, E the demonstrations' extent
+(:func:`.base.movement_extent`); ``"paper"`` is the absolute 1 cm; a number is taken in
+data units. The generalization's ``changed_threshold`` follows the same scheme
+(:mod:`.averaging`).
+
+Start and goal are met by construction (``boundary_exact``): y(0) = y0 exactly, and at
+s = 1 the free response has decayed to h(1) of the initial error, so the goal is met to
+h(1)·|g − y0| (α_z = 25: h(1) ≈ 5e-5) where the weights do not cancel it exactly.
 
 The system is linear and time-invariant in s, so a trajectory is affine in the weights:
 
@@ -46,8 +54,12 @@ from scipy import signal
 
 from ..trajectory import Trajectory
 from .averaging import AveragingModel
-from .base import DemoSummary, Encoder, Hyperparameter, check_demos
+from .base import AUTO, DemoSummary, Encoder, Hyperparameter, check_demos
 from .batch import DemoBatch, solve_batched_least_squares
+
+#: ``scale_threshold="auto"``: this fraction of the extent E (1 cm of a 20 cm movement).
+RELATIVE_SCALE_THRESHOLD = 0.05
+PAPER_SCALE_THRESHOLD_M = 0.01
 
 #: Grid intervals for the unit responses: divisible by K − 1 for every K up to 11.
 RESPONSE_GRID = 2520
@@ -114,8 +126,10 @@ class DMPEncoder(Encoder):
         "beta_z": Hyperparameter(None, "attractor gain β_z (None: α_z/4, critically damped)",
                                  minimum=1e-4, maximum=1e4),
         "learning": Hyperparameter("delta", "weight learning rule", choices=("delta", "lstsq")),
-        "scale_threshold": Hyperparameter(0.01, "|g − y0| below which a dimension is not scaled",
-                                          minimum=0.0),
+        "scale_threshold": Hyperparameter(
+            AUTO, "|g − y0| below which a dimension is not scaled: 'auto' 0.05·E (E the demonstrations' "
+            "extent), 'paper' 0.01 m, or a number (data units)", minimum=0.0,
+            relative=RELATIVE_SCALE_THRESHOLD, paper=PAPER_SCALE_THRESHOLD_M),
         **AveragingModel.generalization_specs,
     }
 
@@ -179,7 +193,7 @@ class DMPModel(AveragingModel):
     def _scaled_dimensions(self) -> np.ndarray:
         """Dimensions scaled by g − y0: those scaled in every training demonstration."""
         displacements = self.demos.goals - self.demos.starts
-        return np.all(np.abs(displacements) >= self.hyperparameters["scale_threshold"], axis=0)
+        return np.all(np.abs(displacements) >= self.length("scale_threshold"), axis=0)
 
     def _shape_parameters(self, alpha: np.ndarray) -> np.ndarray:
         scaled = self._scaled_dimensions()

@@ -28,10 +28,17 @@ Lazaric & Ghavamzadeh EM of ``movement_primitives``):
    spread at all) and keeps few demonstrations (rank N − 1 < DK) well-conditioned; a
    smooth R spreads a correction over about ℓ of the phase instead of kinking the path.
 
+Length-valued defaults (DESIGN §4.6): ``prior_std`` and ``observation_std`` default to
+``"auto"``, :data:`RELATIVE_PRIOR_STD` · E and :data:`RELATIVE_OBSERVATION_STD` · E with E the
+demonstrations' extent (:func:`.base.movement_extent`; each demonstration's own in
+``fit_each``), so the prior means the same for a 4 cm shape and a 2 m move; ``"paper"``
+gives the absolute 1 cm and 0.1 mm; a number is taken in data units.
+
 Generation for a new start y_s and goal g (paper §3.D.2): in the end-at-0 frame, condition
 the weight distribution on observations ``y_m`` at phases ``z_m`` — the start
 ``y_s − g`` at z = 0 (``conditioning="start"``, the paper's), also ``0`` at z = 1
-(``"start_goal"``), neither (``"none"``: the mean) — plus any via-points added with
+(``"start_goal"``, the default: the goal frame alone does not pin the end when the mean's
+end is not 0), neither (``"none"``: the mean) — plus any via-points added with
 :meth:`ProMPModel.condition` (absolute positions, so ``p − g``). Stacking the M
 observations as ``H = [Ψ(z_1); …; Ψ(z_M)]`` (MD × DK) and ``Σ_y`` (MD × MD, block
 diagonal, ``observation_std² I`` unless a via-point gives its own covariance):
@@ -42,8 +49,9 @@ diagonal, ``observation_std² I`` unless a via-point gives its own covariance):
 The result is shifted by g: mean ``Ψ(z) μ' + g`` and covariance ``Ψ(z) Σ' Ψ(z)ᵀ`` per
 sample (``Trajectory.covariances``, N × D × D, computed as a Gram matrix so it is PSD).
 The conditioned start is met to ``observation_std² / (observation_std² + var)`` of the
-correction, not exactly; ``exact_boundaries=True`` adds the shared boundary-exact tracking
-(DESIGN §4.6) on the mean.
+correction, not exactly; ``exact_boundaries`` (the default) adds the shared boundary-exact
+tracking (DESIGN §4.6) on the mean, ``exact_boundaries=False`` returns the conditioned
+mean itself (the paper's output, with ``conditioning="start"``).
 
 Free parameters (paper §3.D.1, DESIGN §4 table), general D:
 
@@ -64,10 +72,19 @@ import numpy as np
 from scipy.linalg import block_diag
 
 from ..trajectory import Trajectory
-from .base import DemoSummary, Encoder, EncoderError, Hyperparameter, Model, check_demos, decode_array, encode_array
+from .base import (
+    AUTO, DemoSummary, Encoder, EncoderError, Hyperparameter, Model, check_demos, decode_array, encode_array,
+    movement_extent,
+)
 from .batch import DemoBatch
 
 CONDITIONING = ("start", "start_goal", "none")
+#: ``"auto"`` prior and observation standard deviations, fractions of the extent E (1 cm
+#: and 0.1 mm of a 20 cm movement, the paper-scale values below).
+RELATIVE_PRIOR_STD = 0.05
+RELATIVE_OBSERVATION_STD = 5e-4
+PAPER_PRIOR_STD_M = 0.01
+PAPER_OBSERVATION_STD_M = 1e-4
 #: The innovation S = Σ_y + HΣHᵀ counts as singular below this ratio of its smallest to its
 #: largest eigenvalue (a duplicated exact via-point: ~1e-17; regular observations: ~1e-3).
 SINGULAR_INNOVATION = 1e-12
@@ -141,15 +158,17 @@ class ProMPEncoder(Encoder):
             0.85, "basis overlap: a kernel keeps this fraction of its peak at 1/(2K) from its centre "
             "(movement_primitives: 0.7; paper tuned 0.75–0.95)", minimum=0.05, maximum=0.995),
         "ridge": Hyperparameter(1e-8, "ridge λ of the per-demo weight fit (per sample)", minimum=0.0, maximum=1.0),
-        "prior_std": Hyperparameter(0.01, "s: standard deviation of the weight prior Σ0 (data units)",
-                                    minimum=1e-9, maximum=1e3),
+        "prior_std": Hyperparameter(AUTO, "s: standard deviation of the weight prior Σ0: 'auto' 0.05·E "
+                                    "(E the demonstrations' extent), 'paper' 0.01 m, or a number (data units)",
+                                    minimum=1e-9, maximum=1e3, relative=RELATIVE_PRIOR_STD, paper=PAPER_PRIOR_STD_M),
         "prior_length": Hyperparameter(0.2, "ℓ: phase correlation length of the weight prior (0: white)",
                                        minimum=0.0, maximum=10.0),
-        "observation_std": Hyperparameter(1e-4, "standard deviation of a conditioned start, goal or "
-                                          "via-point without its own covariance (data units)",
-                                          minimum=1e-9, maximum=1e3),
-        "conditioning": Hyperparameter("start", "what generate() conditions on: the paper's start, "
-                                       "start and goal together, or nothing (the mean)", choices=CONDITIONING),
+        "observation_std": Hyperparameter(AUTO, "standard deviation of a conditioned start, goal or "
+                                          "via-point without its own covariance: 'auto' 5e-4·E, 'paper' 1e-4 m, "
+                                          "or a number (data units)", minimum=1e-9, maximum=1e3,
+                                          relative=RELATIVE_OBSERVATION_STD, paper=PAPER_OBSERVATION_STD_M),
+        "conditioning": Hyperparameter("start_goal", "what generate() conditions on: start and goal together, "
+                                       "the paper's start only, or nothing (the mean)", choices=CONDITIONING),
     }
 
     @property
@@ -159,10 +178,10 @@ class ProMPEncoder(Encoder):
     def basis(self, phase: np.ndarray) -> np.ndarray:
         return basis_functions(phase, self.num_kernels, self.width)
 
-    def prior(self, dim: int) -> np.ndarray:
-        """Σ0 = s² I_D ⊗ R, (DK, DK)."""
-        h = self.hyperparameters
-        block = h["prior_std"] ** 2 * prior_correlation(self.num_kernels, float(h["prior_length"]))
+    def prior(self, dim: int, extent: float) -> np.ndarray:
+        """Σ0 = s² I_D ⊗ R, (DK, DK), for demonstrations of extent ``extent``."""
+        block = self.length("prior_std", extent) ** 2 * prior_correlation(
+            self.num_kernels, float(self.hyperparameters["prior_length"]))
         return np.kron(np.eye(dim), block)
 
     def fit(self, demos: Sequence[Trajectory]) -> "ProMPModel":
@@ -170,14 +189,14 @@ class ProMPEncoder(Encoder):
         weights = self.demo_weights(DemoBatch.of(demos))  # (B, DK)
         mean = weights.mean(axis=0)
         centred = weights - mean
-        covariance = centred.T @ centred / weights.shape[0] + self.prior(demos[0].dim)
+        covariance = centred.T @ centred / weights.shape[0] + self.prior(demos[0].dim, movement_extent(demos))
         return ProMPModel(self, DemoSummary.of(demos), mean, covariance)
 
     def fit_each(self, demos: Sequence[Trajectory]) -> list["ProMPModel"]:
         demos = check_demos(demos, self.min_samples, self.name)
         weights = self.demo_weights(DemoBatch.of(demos))
-        prior = self.prior(demos[0].dim)
-        return [ProMPModel(self, DemoSummary.of([d]), w, prior.copy()) for d, w in zip(demos, weights)]
+        return [ProMPModel(self, DemoSummary.of([d]), w, self.prior(d.dim, movement_extent([d])))
+                for d, w in zip(demos, weights)]
 
     def demo_weights(self, batch: DemoBatch) -> np.ndarray:
         """Ridge weights (B, DK), stacked dimension-major, of every demo shifted to end at 0."""
@@ -275,7 +294,7 @@ class ProMPModel(Model):
 
     def observations(self, start: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
         """Phases (M,), targets (M, D) in the end-at-0 frame, covariances (M × (D, D))."""
-        noise = self.hyperparameters["observation_std"] ** 2 * np.eye(self.dim)
+        noise = self.length("observation_std") ** 2 * np.eye(self.dim)
         mode = self.hyperparameters["conditioning"]
         observed: list[tuple[float, np.ndarray, np.ndarray]] = []
         if mode in ("start", "start_goal"):

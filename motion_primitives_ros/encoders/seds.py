@@ -74,9 +74,27 @@ Fitting (deterministic given ``seed``):
 Generation integrates adaptively (scipy ``solve_ivp``, LSODA by default with the analytic
 Jacobian ∂f/∂x = Σ_k h_k A_k + Σ_k (A_k x) ∇h_kᵀ, ∇h_k = h_k (q_k − Σ_j h_j q_j),
 q_k = −Σ_k⁻¹ (x − μ_k)), so stiff fitted models cannot blow up the way a fixed 10 ms step
-does. ``generate(start, goal)`` integrates for the requested samples (the paper's
-``seds``); ``generate(..., relaxed_time=True)`` until within 5 mm of the goal (``seds*``),
-and :meth:`SEDSModel.relaxed_run` says whether that took 72.5–138 % of the human's time.
+does. ``timing`` says how ``generate(start, goal, duration)`` fits the autonomous system to
+a requested duration:
+
+- ``"retimed"`` (default): integrate from the start until within ``goal_tolerance`` of the
+  goal (as ``seds*``), then re-time that path uniformly onto the requested samples
+  (t ↦ t · T_run / T, cubic spline of the 10 ms samples): the path is a solution of the
+  stable system, only its clock is scaled, so it arrives whatever the duration; with
+  ``exact_boundaries`` (the default) the boundary-exact tracking closes the last
+  ``goal_tolerance``;
+- ``"fixed"``: integrate for the requested samples as they are (the paper's ``seds``), which
+  stops wherever the system is at that time (decimetres from the goal when it is slow).
+
+``generate(..., relaxed_time=True)`` integrates until within ``goal_tolerance`` of the goal
+(``seds*``) at the system's own pace, and :meth:`SEDSModel.relaxed_run` says whether that
+took 72.5–138 % of the human's time.
+
+Tolerances (DESIGN §4.6): ``reproduction_tolerance`` and ``goal_tolerance`` (the success
+test of step 4 and the goal ball of ``seds*`` / ``"retimed"``) default to ``"auto"``,
+:data:`RELATIVE_REPRODUCTION_TOLERANCE` · E and :data:`RELATIVE_GOAL_TOLERANCE` · E with E the
+demonstrations' extent (:func:`.base.movement_extent`); ``"paper"`` gives the paper's
+absolute 2 cm and 5 mm (the evaluator's), a number is taken in data units.
 
 Parameter counts. ``num_parameters`` is the paper's: K (1 + ⅔ n (n + 1)) with n = 2D the
 dimension of the state (x, ẋ), i.e. 29K for D = 3 (5K for D = 1, 105K for D = 6, 141K
@@ -94,7 +112,7 @@ from functools import cached_property
 from typing import Any, ClassVar, Mapping, NamedTuple, Sequence
 
 import numpy as np
-from scipy import integrate, optimize, signal
+from scipy import integrate, interpolate, optimize, signal
 
 from ..trajectory import Trajectory
 from .base import (
@@ -102,16 +120,22 @@ from .base import (
     Encoder,
     EncoderError,
     Hyperparameter,
+    AUTO,
     Model,
     check_demos,
     decode_array,
     encode_array,
+    movement_extent,
 )
 from .gmm import fit_gmm, time_based_labels
 
 #: The paper's success test (appendix, SEDS) and its goal ball (motion-tracking accuracy).
 REPRODUCTION_TOLERANCE_M = 0.02
 GOAL_TOLERANCE_M = 0.005
+#: ``"auto"`` tolerances: fractions of the extent E (the paper's values for a 20 cm movement).
+RELATIVE_REPRODUCTION_TOLERANCE = 0.1
+RELATIVE_GOAL_TOLERANCE = 0.025
+TIMINGS = ("retimed", "fixed")
 #: seds* counts a generalization on time when it takes 72.5 %–138 % of the human's time.
 ON_TIME_RANGE = (0.725, 1.38)
 #: A demonstration whose samples all lie this close to its goal does not move.
@@ -692,6 +716,16 @@ class SEDSEncoder(Encoder):
         "velocity_window": Hyperparameter(9, "Savitzky–Golay window (samples, odd)", minimum=3, maximum=101),
         "velocity_order": Hyperparameter(3, "Savitzky–Golay polynomial order", minimum=1, maximum=6),
         "integrator": Hyperparameter("LSODA", "scipy solve_ivp method", choices=INTEGRATORS),
+        "reproduction_tolerance": Hyperparameter(
+            AUTO, "success test: the first demonstration reproduced within this everywhere: 'auto' 0.1·E "
+            "(E the demonstrations' extent), 'paper' 0.02 m, or a number (data units)", minimum=1e-12,
+            relative=RELATIVE_REPRODUCTION_TOLERANCE, paper=REPRODUCTION_TOLERANCE_M),
+        "goal_tolerance": Hyperparameter(
+            AUTO, "success test at the end, and the goal ball of relaxed time: 'auto' 0.025·E, "
+            "'paper' 0.005 m, or a number (data units)", minimum=1e-12,
+            relative=RELATIVE_GOAL_TOLERANCE, paper=GOAL_TOLERANCE_M),
+        "timing": Hyperparameter("retimed", "generate(): the arriving path re-timed to the requested duration, "
+                                 "or the paper's fixed-time integration", choices=TIMINGS),
     }
     _integers = ("seed", "max_restarts", "many_demos", "max_restarts_many", "refinement_iterations",
                  "reproduction_iterations", "velocity_window", "velocity_order")
@@ -758,15 +792,18 @@ class SEDSEncoder(Encoder):
         gating = (np.log(np.maximum(mixture.priors, 1e-300)), mixture.means[:, :dim],
                   np.linalg.cholesky(mixture.covariances[:, :dim, :dim]))
         first = demos[0]
-        targets = ReproductionTargets.of([offsets[0] / length], first.sample_period,
-                                         REPRODUCTION_TOLERANCE_M / length)
-        return self._optimize(DemoSummary.of(demos), x, v, length, gating, targets,
-                              first.positions - first.goal, first.t)
+        summary = DemoSummary.of(demos)
+        tolerances = (self.length("reproduction_tolerance", summary.extent),
+                      self.length("goal_tolerance", summary.extent))
+        targets = ReproductionTargets.of([offsets[0] / length], first.sample_period, tolerances[0] / length)
+        return self._optimize(summary, x, v, length, gating, targets, first.positions - first.goal, first.t,
+                              tolerances)
 
     def _optimize(self, summary: DemoSummary, x: np.ndarray, v: np.ndarray, length: float,
                   gating: tuple[np.ndarray, ...], targets: ReproductionTargets, first: np.ndarray,
-                  first_t: np.ndarray) -> "SEDSModel":
+                  first_t: np.ndarray, tolerances: tuple[float, float]) -> "SEDSModel":
         h = self.hyperparameters
+        reproduction_tolerance, goal_tolerance = tolerances
         kernels, dim = self.num_kernels, x.shape[1]
         layout = ParameterLayout(kernels, dim)
         rng = np.random.default_rng(h["seed"])
@@ -793,7 +830,7 @@ class SEDSEncoder(Encoder):
             for candidate in candidates:
                 if isinstance(candidate, str):
                     candidate, steps = self._reproduction_stage(layout, closest, x, v, length, targets,
-                                                                first, first_t)
+                                                                first, first_t, tolerances)
                     iterations += steps
                 elif candidate is None:
                     result = optimize.minimize(
@@ -805,10 +842,10 @@ class SEDSEncoder(Encoder):
                     candidate = vector = result.x
                 dynamics = self._physical(layout, candidate, length)
                 max_error, end_error = self._test(dynamics, first, first_t)
-                success = max_error < REPRODUCTION_TOLERANCE_M and end_error < GOAL_TOLERANCE_M
+                success = max_error < reproduction_tolerance and end_error < goal_tolerance
                 report = FitReport(success, attempt + 1, iterations,
                                    float(mse_objective(candidate, layout, x, v, self.margin)[0]), max_error, end_error)
-                score = max(max_error / REPRODUCTION_TOLERANCE_M, end_error / GOAL_TOLERANCE_M)
+                score = max(max_error / reproduction_tolerance, end_error / goal_tolerance)
                 if closest_score is None or score < closest_score:
                     closest, closest_score = candidate, score  # this attempt's start of the reproduction stage
                 if best is None or score < best[0]:
@@ -832,7 +869,7 @@ class SEDSEncoder(Encoder):
 
     def _reproduction_stage(self, layout: ParameterLayout, vector: np.ndarray, x: np.ndarray, v: np.ndarray,
                             length: float, targets: ReproductionTargets, first: np.ndarray,
-                            first_t: np.ndarray) -> tuple[np.ndarray, int]:
+                            first_t: np.ndarray, tolerances: tuple[float, float]) -> tuple[np.ndarray, int]:
         """L-BFGS-B on J + β P from ``vector`` (the MSE optimum), stopped as soon as the
         paper's test passes (checked every ``REPRODUCTION_CHECK`` iterations)."""
         h = self.hyperparameters
@@ -850,7 +887,7 @@ class SEDSEncoder(Encoder):
             if count[0] % REPRODUCTION_CHECK == 0:
                 max_error, end_error = self._test(self._physical(layout, intermediate_result.x, length),
                                                   first, first_t)
-                if max_error < REPRODUCTION_TOLERANCE_M and end_error < GOAL_TOLERANCE_M:
+                if max_error < tolerances[0] and end_error < tolerances[1]:
                     raise StopIteration
 
         result = optimize.minimize(combined, vector, jac=True, method="L-BFGS-B", bounds=layout.bounds(),
@@ -935,19 +972,30 @@ class SEDSModel(Model):
         follows the timing rules (reconstruction: the first demonstration's duration)."""
         start, goal, reconstruct = self.resolve_endpoints(start, goal)
         reference = self.sample_times(num_samples=num_samples, duration=duration, reconstruct=reconstruct)
+        t, positions, reached = self._run_until_goal(start, goal)
+        trajectory = self.meet_ends(Trajectory(t, positions), start, goal).trajectory
+        return RelaxedRun(trajectory, bool(reached), float(reference[-1] - reference[0]))
+
+    def _run_until_goal(self, start: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Samples every sample period from ``start`` until within ``goal_tolerance`` of the
+        goal (or the guaranteed-arrival cap): (t, positions, reached)."""
+        radius = self.length("goal_tolerance")
         offset = start - goal
-        cap = relaxed_time_cap(float(np.linalg.norm(offset)), self.encoder.margin)
+        cap = relaxed_time_cap(float(np.linalg.norm(offset)), self.encoder.margin, radius)
         t, positions, reached = self.dynamics.integrate_until(
-            offset, GOAL_TOLERANCE_M, cap, self.demos.sample_period, self.hyperparameters["integrator"]
+            offset, radius, cap, self.demos.sample_period, self.hyperparameters["integrator"]
         )
         positions = positions + goal
         positions[0] = start  # the integration starts there; keep it free of rounding
-        if self.hyperparameters["exact_boundaries"]:
-            positions = self.exact_ends(t, positions, start, goal)
-        return RelaxedRun(Trajectory(t, positions), bool(reached), float(reference[-1] - reference[0]))
+        return t, positions, reached
 
     def _generate(self, start: np.ndarray, goal: np.ndarray, t: np.ndarray) -> np.ndarray:
-        positions = self.dynamics.integrate(start - goal, t - t[0], self.hyperparameters["integrator"]) + goal
+        if self.hyperparameters["timing"] == "retimed":
+            run_t, run_positions, _ = self._run_until_goal(start, goal)
+            clock = (t - t[0]) * (run_t[-1] / (t[-1] - t[0]))  # uniform re-timing (module doc)
+            positions = interpolate.CubicSpline(run_t, run_positions, axis=0)(clock)
+        else:
+            positions = self.dynamics.integrate(start - goal, t - t[0], self.hyperparameters["integrator"]) + goal
         positions[0] = start  # the integration starts there; keep it free of rounding
         return positions
 

@@ -8,20 +8,23 @@ GMR of x given s: the conditional mean is the trajectory, the conditional covari
 (N, D, D) is returned as ``Trajectory.covariances``.
 
 Units of ε: time is normalized to the phase s, so ε has the same meaning for a 0.6 s and
-a 1.3 s movement; positions stay in metres. ε is thus in m² on the position diagonal and
-in (phase)² on the time diagonal (one value for all D + 1 diagonals, as in the paper). A
-time slice of width 1/K has a phase variance of about 1/(12 K²) ≈ 7e-4 at K = 11, so the
-defaults (≤ 1e-4) regularize mainly the positions: ε = 1e-6 keeps every component at
-least 1 mm wide in each position direction.
+a 1.3 s movement. ``regularization`` is resolved by one of three rules:
 
-Default ε (``regularization=None``): the paper's choice (appendix "tbGMR") — the largest
-ε from a scan over [1e-7, 1e-2] whose reconstructions are smooth enough (the kernel
-oscillation in the velocity spectrum below 20 % of the fundamental, see
-:func:`kernel_oscillation_ratio`) with a median end-point error below 5 mm; where no ε
-meets both (small K), the largest ε meeting the end-point bound. The table
-:data:`DEFAULT_REGULARIZATION` was derived on ``synthetic.human_like_set`` by
-``bench/bench_gmm.py --derive`` (see there for the figures); K outside the table uses the
-nearest tabulated K.
+- ``"auto"`` (default, scale-free): ε_r = :data:`RELATIVE_REGULARIZATION` on the phase
+  diagonal and ε_r E² on every position diagonal, E the demonstrations' extent
+  (:func:`.base.movement_extent`; each demonstration's own in ``fit_each``). EM runs on the
+  positions divided by E with ε_r on every diagonal, which is the same fit (EM is
+  equivariant under scaling), so a shape and the same shape ×10 give the same model ×10.
+- ``"paper"``: the paper's choice (appendix "tbGMR"), in m² on the positions and phase² on
+  the time diagonal (one value for all D + 1 diagonals): the largest ε from a scan over
+  [1e-7, 1e-2] whose reconstructions are smooth enough (the kernel oscillation in the
+  velocity spectrum below 20 % of the fundamental, see :func:`kernel_oscillation_ratio`)
+  with a median end-point error below 5 mm; where no ε meets both (small K), the largest ε
+  meeting the end-point bound. The table :data:`DEFAULT_REGULARIZATION` was derived on
+  ``synthetic.human_like_set`` by ``bench/bench_gmm.py --derive``; K outside the table
+  uses the nearest tabulated K. Being absolute, it regularizes a 4 cm shape far more than
+  a 20 cm arm movement.
+- a number: that ε on every diagonal, in the data's units squared.
 
 Parameters (paper eq. n_GMM with D + 1 dimensions): K means of D + 1, K symmetric
 covariances of (D + 1)(D + 2)/2 and K − 1 free priors,
@@ -29,8 +32,11 @@ covariances of (D + 1)(D + 2)/2 and K − 1 free priors,
     n_tbGMR = K ((D + 1)(D + 4)/2 + 1) − 1        (D = 3: 15 K − 1).
 
 tbGMR does not generalize: ``generate(start, goal)`` reproduces the encoded shape over
-the requested duration, and only ``exact_boundaries=True`` moves its ends onto the
-commanded start and goal (the shared boundary-exact LQR of :mod:`.tracking`).
+the requested duration. With ``exact_boundaries`` (the default) that shape is moved onto
+the requested start and goal (:func:`.tracking.move_ends`: the end offsets blended in with
+a minimum-jerk profile), so the result goes where it is asked but keeps the learned shape
+— it is not a generalization, and the service says so in its answer. With
+``exact_boundaries=False`` the raw GMR mean is returned (the paper's reconstruction).
 """
 
 from __future__ import annotations
@@ -41,8 +47,10 @@ import numpy as np
 from scipy import signal
 
 from ..trajectory import Trajectory
-from .base import DemoSummary, Encoder, EncoderError, Hyperparameter, Model, check_demos
+from .base import AUTO, DemoSummary, Encoder, EncoderError, Generation, Hyperparameter, Model, check_demos
+from .base import movement_extent
 from .batch import DemoBatch
+from .tracking import move_ends
 from .gmm import DEFAULT_TOLERANCE, GaussianMixture, fit_gmm_batch, gmr, time_based_labels
 
 #: Default ε per K (m² / phase², see the module docstring), from ``bench/bench_gmm.py
@@ -53,6 +61,9 @@ from .gmm import DEFAULT_TOLERANCE, GaussianMixture, fit_gmm_batch, gmr, time_ba
 DEFAULT_REGULARIZATION: Mapping[int, float] = {
     3: 2e-3, 4: 5e-6, 5: 5e-4, 6: 5e-4, 7: 5e-4, 8: 5e-4, 9: 5e-4, 10: 5e-4, 11: 5e-4,
 }
+
+#: ε_r of ``regularization="auto"``: ε_r on the phase, ε_r E² on the positions (module doc).
+RELATIVE_REGULARIZATION = 2.5e-4
 
 #: The paper's smoothness threshold: kernel oscillation below 20 % of the fundamental.
 OSCILLATION_THRESHOLD = 0.2
@@ -110,16 +121,17 @@ class TBGMREncoder(Encoder):
     name = "tbgmr"
     hyperparameter_specs: ClassVar[Mapping[str, Hyperparameter]] = {
         "regularization": Hyperparameter(
-            None, "ε added to every covariance diagonal (m² for positions, phase² for time); "
-            "null: the per-K default table", minimum=0.0, maximum=1.0,
+            AUTO, "ε added to the covariance diagonals: 'auto' ε_r on the phase and ε_r·E² on the positions "
+            "(E the demonstrations' extent); 'paper' the per-K table (m², every diagonal); a number: that on "
+            "every diagonal (data units²)", minimum=0.0, maximum=1.0,
+            relative=RELATIVE_REGULARIZATION, power=2, paper=default_regularization,
         ),
         **EM_SPECS,
     }
 
-    @property
-    def regularization(self) -> float:
-        value = self.hyperparameters["regularization"]
-        return default_regularization(self.num_kernels) if value is None else float(value)
+    def regularization(self, extent: float) -> float:
+        """ε on the position diagonals for demonstrations of extent ``extent`` (module doc)."""
+        return self.length("regularization", extent)
 
     def fit(self, demos: Sequence[Trajectory]) -> "TBGMRModel":
         """One GMM over the (phase, position) samples of all ``demos`` pooled."""
@@ -128,7 +140,8 @@ class TBGMREncoder(Encoder):
         samples = time_position_samples(batch)
         dim = samples.shape[-1]
         mixture = self._fit(
-            samples.reshape(1, -1, dim), batch.phase.reshape(1, -1), batch.mask.reshape(1, -1)
+            samples.reshape(1, -1, dim), batch.phase.reshape(1, -1), batch.mask.reshape(1, -1),
+            np.array([movement_extent(demos)]),
         )[0]
         return TBGMRModel(self, DemoSummary.of(demos), mixture)
 
@@ -136,19 +149,32 @@ class TBGMREncoder(Encoder):
         """One model per demo, all B EM fits run as one batch."""
         demos = check_demos(demos, self.min_samples, self.name)
         batch = DemoBatch.of(demos)
-        mixtures = self._fit(time_position_samples(batch), batch.phase, batch.mask)
+        extents = np.array([movement_extent([demo]) for demo in demos])
+        mixtures = self._fit(time_position_samples(batch), batch.phase, batch.mask, extents)
         return [TBGMRModel(self, DemoSummary.of([demo]), mixture) for demo, mixture in zip(demos, mixtures)]
 
-    def _fit(self, samples: np.ndarray, phase: np.ndarray, mask: np.ndarray) -> list[GaussianMixture]:
-        return fit_gmm_batch(
-            samples,
+    def _fit(self, samples: np.ndarray, phase: np.ndarray, mask: np.ndarray,
+             extents: np.ndarray) -> list[GaussianMixture]:
+        """EM on (B, N, 1 + D) samples; with ``"auto"`` on the positions divided by each
+        fit's extent (B,) and scaled back, so ε_r regularizes every fit alike."""
+        auto = self.hyperparameters["regularization"] == AUTO
+        scales = np.ones((len(extents), samples.shape[-1]))
+        if auto:
+            scales[:, 1:] = extents[:, None]
+        fit = fit_gmm_batch(
+            samples / scales[:, None, :] if auto else samples,
             time_based_labels(phase, self.num_kernels),
             mask=mask,
-            regularization=self.regularization,
+            regularization=RELATIVE_REGULARIZATION if auto else self.regularization(1.0),
             max_iterations=int(self.hyperparameters["max_iterations"]),
             tolerance=self.hyperparameters["tolerance"],
             num_components=self.num_kernels,
-        ).mixtures()
+        )
+        if not auto:
+            return fit.mixtures()
+        return [GaussianMixture(fit.priors[b], fit.means[b] * scales[b],
+                                fit.covariances[b] * np.outer(scales[b], scales[b]))
+                for b in range(len(extents))]
 
 
 def time_position_samples(batch: DemoBatch) -> np.ndarray:
@@ -187,8 +213,15 @@ class TBGMRModel(Model):
         mean, covariance = gmr(self.mixture, phase_of(t)[:, None], [0], range(1, self.dim + 1))
         return Trajectory(t, mean, covariance)
 
+    def meet_ends(self, raw: Trajectory, start: np.ndarray, goal: np.ndarray) -> Generation:
+        """``exact_boundaries``: the learned shape moved onto the requested ends (module doc)."""
+        if not self.hyperparameters["exact_boundaries"]:
+            return Generation(raw, raw, start, goal, "none")
+        moved = Trajectory(raw.t, move_ends(raw.t, raw.positions, start, goal), raw.covariances)
+        return Generation(moved, raw, start, goal, "moved")
+
     def _state(self) -> dict[str, Any]:
-        return {"mixture": self.mixture.to_state(), "regularization": self.encoder.regularization}
+        return {"mixture": self.mixture.to_state(), "regularization": self.encoder.regularization(self.demos.extent)}
 
     @classmethod
     def _from_state(cls, encoder: Encoder, demos: DemoSummary, state: Mapping[str, Any]) -> "TBGMRModel":

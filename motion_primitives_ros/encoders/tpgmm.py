@@ -15,8 +15,12 @@ move) the heading is undefined and the frame keeps the table's axes (R = I). For
 Each sample of demo n gives, per frame j, ``X^(j) = (s, R_jᵀ (x − b_j))`` with phase s;
 the GMM over the stacked ``(X^(1), X^(2))`` has block-diagonal covariances, which is the
 joint EM over frames of Calinon's Appendix A (E-step with ``π_k Π_j N(X^(j) | μ_k^(j),
-Σ_k^(j))``; :func:`.gmm.fit_gmm_batch` with ``block_sizes``); ε (default 1e-6, the
-paper's; m² / phase² as in :mod:`.tbgmr`) is added to every diagonal after each M-step.
+Σ_k^(j))``; :func:`.gmm.fit_gmm_batch` with ``block_sizes``); ε is added to every
+diagonal after each M-step. ``regularization``: ``"auto"`` (default) ε_r =
+:data:`RELATIVE_REGULARIZATION` on the phase and ε_r E² on the positions, E the
+demonstrations' extent (:func:`.base.movement_extent`; EM on the frame coordinates divided
+by E, as in :mod:`.tbgmr`); ``"paper"`` the paper's 1e-6 (m² and phase², every diagonal);
+or a number (data units², every diagonal).
 
 Retrieval for new task parameters (Ã_j = diag(1, R_j), b̃_j = (0, b_j)): every component
 is the product of its frames' Gaussians mapped to the table,
@@ -31,8 +35,9 @@ Parameters (paper eq. n_TP-GMM, D + 1 dimensions per frame):
 
     n_TP-GMM = K (P (D + 1)(D + 4)/2 + 1) − 1     (D = 3, P = 2: 29 K − 1).
 
-TP-GMM misses the commanded ends by millimetres (paper: > 5 mm); ``exact_boundaries``
-applies the shared boundary-exact tracking of :mod:`.tracking` after the filter.
+TP-GMM misses the commanded ends by millimetres (paper: > 5 mm); ``exact_boundaries`` (the
+default) applies the shared boundary-exact tracking of :mod:`.tracking` after the filter,
+``exact_boundaries=False`` returns the raw (filtered) mean, the paper's output.
 """
 
 from __future__ import annotations
@@ -43,12 +48,18 @@ import numpy as np
 
 from ..filtering import low_pass
 from ..trajectory import Trajectory
-from .base import DemoSummary, Encoder, EncoderError, Hyperparameter, Model, check_demos, decode_array, encode_array
+from .base import (
+    AUTO, DemoSummary, Encoder, EncoderError, Hyperparameter, Model, check_demos, decode_array, encode_array,
+    movement_extent,
+)
 from .batch import DemoBatch
 from .gmm import GaussianMixture, fit_gmm_batch, gmr, time_based_labels
 from .tbgmr import EM_SPECS, phase_of
 
 NUM_FRAMES = 2
+#: ε_r of ``regularization="auto"`` (module doc): the paper's 1e-6 m² for a 20 cm movement.
+RELATIVE_REGULARIZATION = 2.5e-5
+PAPER_REGULARIZATION = 1e-6
 #: Horizontal displacement (m) below which a frame's heading is undefined (R = I).
 MIN_HORIZONTAL = 1e-6
 
@@ -87,8 +98,10 @@ class TPGMMEncoder(Encoder):
     name = "tpgmm"
     hyperparameter_specs: ClassVar[Mapping[str, Hyperparameter]] = {
         "regularization": Hyperparameter(
-            1e-6, "ε added to every covariance diagonal (m² for positions, phase² for time)",
-            minimum=0.0, maximum=1.0,
+            AUTO, "ε added to the covariance diagonals: 'auto' ε_r on the phase and ε_r·E² on the positions "
+            "(E the demonstrations' extent); 'paper' 1e-6 (m², every diagonal); a number: that on every "
+            "diagonal (data units²)", minimum=0.0, maximum=1.0,
+            relative=RELATIVE_REGULARIZATION, power=2, paper=PAPER_REGULARIZATION,
         ),
         "low_pass": Hyperparameter(True, "zero-phase low-pass filter on the retrieved mean (paper: on)"),
         "cutoff_hz": Hyperparameter(3.0, "cutoff of the low-pass filter (Hz)", minimum=0.01, maximum=1000.0),
@@ -105,19 +118,24 @@ class TPGMMEncoder(Encoder):
         demos = check_demos(demos, self.min_samples, self.name)
         batch = DemoBatch.of(demos)
         samples = frame_samples(batch)
+        size = demos[0].dim + 1
+        auto = self.hyperparameters["regularization"] == AUTO
+        scales = np.ones(NUM_FRAMES * size)
+        if auto:  # positions in units of E, ε_r on every diagonal (module doc)
+            scales.reshape(NUM_FRAMES, size)[:, 1:] = movement_extent(demos)
         fit = fit_gmm_batch(
-            samples.reshape(1, -1, samples.shape[-1]),
+            (samples / scales if auto else samples).reshape(1, -1, samples.shape[-1]),
             time_based_labels(batch.phase.reshape(1, -1), self.num_kernels),
             mask=batch.mask.reshape(1, -1),
-            regularization=self.hyperparameters["regularization"],
+            regularization=RELATIVE_REGULARIZATION if auto else self.length("regularization", 1.0),
             max_iterations=int(self.hyperparameters["max_iterations"]),
             tolerance=self.hyperparameters["tolerance"],
             num_components=self.num_kernels,
             block_sizes=[demos[0].dim + 1] * NUM_FRAMES,
         )
-        size = demos[0].dim + 1
-        means = fit.means[0].reshape(self.num_kernels, NUM_FRAMES, size).transpose(1, 0, 2)
-        blocks = [fit.covariances[0][:, j * size:(j + 1) * size, j * size:(j + 1) * size] for j in range(NUM_FRAMES)]
+        means = (fit.means[0] * scales).reshape(self.num_kernels, NUM_FRAMES, size).transpose(1, 0, 2)
+        covariances = fit.covariances[0] * np.outer(scales, scales)
+        blocks = [covariances[:, j * size:(j + 1) * size, j * size:(j + 1) * size] for j in range(NUM_FRAMES)]
         return TPGMMModel(self, DemoSummary.of(demos), fit.priors[0], means, np.stack(blocks))
 
 

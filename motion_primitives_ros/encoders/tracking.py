@@ -144,3 +144,25 @@ def track_samples(
 ) -> np.ndarray:
     """Boundary-exact tracking of a sampled mean (DESIGN §4.6), via a Chebyshev fit of it."""
     return track_chebyshev(fit_chebyshev(t, positions, degree), t, start, goal, weights=weights)
+
+
+def minimum_jerk(phase: np.ndarray) -> np.ndarray:
+    """Flash & Hogan's minimum-jerk profile β(s) = 10 s³ − 15 s⁴ + 6 s⁵ on s ∈ [0, 1]: 0 → 1
+    with zero velocity and acceleration at both ends."""
+    phase = np.asarray(phase, dtype=np.float64)
+    return phase**3 * (10.0 + phase * (-15.0 + 6.0 * phase))
+
+
+def move_ends(t: np.ndarray, positions: np.ndarray, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """A sampled shape moved onto a new start and goal (for encoders that do not generalize):
+
+        x'(s) = x(s) + (start − x(0)) (1 − β(s)) + (goal − x(1)) β(s),
+
+    with s = (t − t0)/T and the minimum-jerk blend β of :func:`minimum_jerk`, so the ends are
+    met exactly and their velocities and accelerations are those of the shape."""
+    t = np.asarray(t, dtype=np.float64)
+    positions = np.asarray(positions, dtype=np.float64)
+    blend = minimum_jerk((t - t[0]) / (t[-1] - t[0]))[:, None]
+    moved = positions + (start - positions[0]) * (1.0 - blend) + (goal - positions[-1]) * blend
+    moved[0], moved[-1] = start, goal  # exact, free of rounding
+    return moved
