@@ -220,13 +220,17 @@ def fill_learn_response(response: Any, factory: MessageFactory, answer: LearnRes
 
 
 def fill_generalize_response(response: Any, factory: MessageFactory, answer: GeneralizeResponse, stamp_ns: int) -> Any:
-    """Success, message, path, trajectory (both stamped ``stamp_ns``) and row-major covariances."""
+    """Success, message, path, trajectory (both stamped ``stamp_ns``), row-major covariances,
+    the raw output's start and goal errors and whether a boundary step was applied."""
     response.success = bool(answer.success)
     response.message = answer.message
     result = answer.trajectory
     response.path = path_message(factory, result, stamp_ns)
     response.trajectory = joint_trajectory_message(factory, result, stamp_ns)
     response.covariances = factory.float_array([] if result is None else result.covariances_row_major())
+    response.raw_start_error = float(answer.raw_start_error)
+    response.raw_goal_error = float(answer.raw_goal_error)
+    response.boundary_tracking = bool(answer.boundary_tracking)
     return response
 
 

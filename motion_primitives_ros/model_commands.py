@@ -5,8 +5,12 @@ the same document the node keeps in its ``model_dir`` (model plus metadata), ato
 copy it there as ``<model_id>.json`` and the node serves it after a restart.
 ``generate MODEL.json --start x,y,z --goal x,y,z [--duration S] [--rate HZ] [--out FILE]``
 prints (or writes) the trajectory as CSV — ``t`` then the axis names — or as JSON when
-FILE ends in ``.json`` (with velocities, accelerations and covariances). A bag path on
-the command line may be anywhere: the allowed directories guard the node only.
+FILE ends in ``.json`` (with velocities, accelerations, covariances, the raw output's
+start and goal errors, the boundary step and the warnings). Both commands print their
+report and any warning (a model that does not generalize or fits its demonstrations
+poorly, actions pooled because ``--action`` was left out) on stderr, so the CSV on
+stdout stays clean. A bag path on the command line may be anywhere: the allowed
+directories guard the node only.
 """
 
 from __future__ import annotations
@@ -24,7 +28,8 @@ from .encoders import ENCODERS
 from .files import write_atomically
 from .model_store import ModelStoreError, StoredModel, check_model_id
 from .service import (
-    GeneralizeRequest, LearnRequest, ModelInfo, RequestError, ServiceSettings, generate, learn_model,
+    GeneralizeRequest, LearnRequest, ModelInfo, RequestError, ServiceSettings, boundary_summary, generate,
+    learn_model_with_warnings,
 )
 
 
@@ -88,7 +93,7 @@ def run_learn(args: argparse.Namespace) -> int:
         parameters_yaml=args.parameters,
     )
     try:
-        stored = learn_model(request, settings)
+        stored, warnings = learn_model_with_warnings(request, settings)
     except RequestError as exc:
         raise CommandError(str(exc)) from None
     _write_out(out, json.dumps(stored.to_document(), allow_nan=False))
@@ -96,7 +101,13 @@ def run_learn(args: argparse.Namespace) -> int:
     print(f"{out}: {info.encoder} K={info.num_kernels}, {info.num_demonstrations} demonstrations, "
           f"{info.num_parameters} parameters, training RMSE {info.training_rmse:.4g}, "
           f"axes {','.join(info.joint_names)}")
+    _print_warnings(warnings)
     return 0
+
+
+def _print_warnings(warnings: list[str] | tuple[str, ...]) -> None:
+    for warning in warnings:
+        print(f"warning: {warning}", file=sys.stderr)
 
 
 def load_model_file(path: str | Path) -> StoredModel:
@@ -125,6 +136,10 @@ def run_generate(args: argparse.Namespace) -> int:
         text = str(exc).replace("start_positions:", "--start:").replace("goal_positions:", "--goal:")
         raise CommandError(text.replace("duration:", "--duration:").replace("rate:", "--rate:", 1)) from None
     names = list(result.joint_names)
+    units = "m" if stored.metadata.cartesian else "joint units"
+    print(f"{stored.model_id}: {result.num_samples} samples over {result.t[-1]:.3f} s; "
+          f"{boundary_summary(result, units)}", file=sys.stderr)
+    _print_warnings(result.warnings)
     if args.out.endswith(".json"):
         document = {
             "model_id": stored.model_id, "frame_id": result.frame_id, "joint_names": names, "rate": result.rate,
@@ -132,6 +147,8 @@ def run_generate(args: argparse.Namespace) -> int:
             "accelerations": result.accelerations.tolist(),
             "orientations": None if result.orientations is None else result.orientations.tolist(),
             "covariances": None if result.covariances is None else result.covariances.tolist(),
+            "raw_start_error": result.raw_start_error, "raw_goal_error": result.raw_goal_error,
+            "boundary_step": result.boundary_step, "warnings": list(result.warnings),
         }
         _write_out(Path(args.out), json.dumps(document))
         return 0

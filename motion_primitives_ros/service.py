@@ -11,6 +11,13 @@ Plain dataclasses in and out, so the node, the CLI and the tests share every rul
   message starts with the request field that was wrong (``"num_kernels: 0 is out of
   range ..."``), followed by what would be valid.
 
+Honest answers (DESIGN §4.6): a generalization reports the start and goal errors of the
+model's raw output and whether a boundary step (tracking, or tbGMR's moved shape) put the
+result on the requested ends; :func:`generalization_warnings` and
+:func:`learning_warnings` add warnings to ``message`` where the model cannot serve the
+request sensibly (a model that does not generalize, one that reproduces its own
+demonstrations poorly, a raw output far from the requested ends, several actions pooled).
+
 Timing of a generalization: ``duration`` 0 means the model's typical duration, ``rate``
 0 the settings' ``default_rate`` or, when that is 0 too, the demonstrations' own rate.
 The samples are ``t_i = i / rate`` for ``i = 0 … n-1`` with ``n = round(duration · rate) + 1``,
@@ -46,6 +53,13 @@ MAX_PARAMETERS_YAML_CHARS = 65_536
 SEGMENTATION_KEY = "segmentation"
 IDENTITY_QUATERNION = (0.0, 0.0, 0.0, 1.0)
 MAX_ABS_POSITION = 1e6
+#: A model whose training RMSE exceeds this fraction of its demonstrations' extent does not
+#: reproduce them (e.g. tbGMR pooled over movements to different goals): warned about.
+POOR_FIT_FRACTION = 0.1
+#: A raw output missing a requested end by more than this fraction of the requested
+#: movement's length (or of the demonstrations' extent, the larger) is warned about: the
+#: boundary step then changes the shape near that end.
+FAR_END_FRACTION = 0.1
 
 
 class RequestError(ValueError):
@@ -186,6 +200,18 @@ class GeneratedTrajectory:
     orientations: np.ndarray | None
     covariances: np.ndarray | None
     rate: float
+    #: Start and goal errors of the model's raw output (data units), and the boundary step
+    #: that put the result on the requested ends ("none", "tracking", "moved"; see
+    #: :class:`.encoders.base.Generation`).
+    raw_start_error: float = 0.0
+    raw_goal_error: float = 0.0
+    boundary_step: str = "none"
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def boundary_tracking(self) -> bool:
+        """Whether a boundary step changed the raw output to meet the requested ends."""
+        return self.boundary_step != "none"
 
     @property
     def cartesian(self) -> bool:
@@ -220,6 +246,18 @@ class GeneralizeResponse:
     message: str
     trajectory: GeneratedTrajectory | None = None
     stream: bool = False
+
+    @property
+    def raw_start_error(self) -> float:
+        return 0.0 if self.trajectory is None else self.trajectory.raw_start_error
+
+    @property
+    def raw_goal_error(self) -> float:
+        return 0.0 if self.trajectory is None else self.trajectory.raw_goal_error
+
+    @property
+    def boundary_tracking(self) -> bool:
+        return self.trajectory is not None and self.trajectory.boundary_tracking
 
 
 @dataclass(frozen=True)
@@ -409,8 +447,38 @@ def training_rmse(model: Any, demos: Sequence[Trajectory]) -> float:
     return float(np.median(errors))
 
 
+def learning_warnings(demos: Sequence[LabeledDemonstration], action: str, model: Any, fit_error: float) -> list[str]:
+    """Warnings for a fitted model: several actions pooled because ``action`` was empty,
+    and a training RMSE above ``POOR_FIT_FRACTION`` of the demonstrations' extent."""
+    warnings = []
+    actions = sorted({demo.action for demo in demos if demo.action})
+    if not action and len(actions) > 1:
+        warnings.append(
+            f"action was empty, so demonstrations of {len(actions)} actions were pooled into one model "
+            f"({', '.join(actions)}); give action to learn one of them"
+        )
+    warnings += _poor_fit_warnings(model, fit_error)
+    return warnings
+
+
+def _poor_fit_warnings(model: Any, fit_error: float) -> list[str]:
+    extent = model.demos.extent
+    if not fit_error > POOR_FIT_FRACTION * extent:
+        return []
+    reason = (" (tbgmr encodes one shape: learned from movements to different goals, it averages them)"
+              if not model.generalizes and model.demos.count > 1 else "")
+    return [f"the model reproduces its own demonstrations poorly: training RMSE {fit_error:.4g} is "
+            f"{fit_error / extent:.0%} of their extent {extent:.4g}{reason}"]
+
+
 def learn_model(request: LearnRequest, settings: ServiceSettings, *, now_ns: int | None = None) -> StoredModel:
     """Read, select, fit: a :class:`StoredModel` for ``request``, or a :class:`RequestError`."""
+    return learn_model_with_warnings(request, settings, now_ns=now_ns)[0]
+
+
+def learn_model_with_warnings(request: LearnRequest, settings: ServiceSettings, *,
+                              now_ns: int | None = None) -> tuple[StoredModel, list[str]]:
+    """:func:`learn_model` and the :func:`learning_warnings` of the fit."""
     encoder_name = _text("encoder", request.encoder).strip() or settings.default_encoder
     if encoder_name not in ENCODERS:
         raise RequestError(f"encoder: {encoder_name!r} is unknown; valid: {sorted(ENCODERS)}")
@@ -465,7 +533,7 @@ def learn_model(request: LearnRequest, settings: ServiceSettings, *, now_ns: int
         bag_path=str(bag_path), topics=tuple(topics),
         selection={"action": action, "participant": participant, "demo_ids": demo_ids},
     )
-    return StoredModel(model_id, model, metadata)
+    return StoredModel(model_id, model, metadata), learning_warnings(demos, action, model, fit_error)
 
 
 # ---------------------------------------------------------------------- generalization
@@ -557,6 +625,24 @@ def path_progress(positions: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(steps) / total])
 
 
+def generalization_warnings(stored: StoredModel, generation: Any) -> list[str]:
+    """Warnings for one generalization: a model that does not generalize, one that
+    reproduces its demonstrations poorly, and a raw output far from a requested end."""
+    model, warnings = stored.model, []
+    if not model.generalizes:
+        put = ("its learned shape was moved onto the requested start and goal"
+               if generation.boundary_step == "moved" else "its learned shape was returned where it was learned")
+        warnings.append(f"{model.name} does not generalize: {put}, not adapted to them")
+    warnings += _poor_fit_warnings(model, stored.metadata.training_rmse)
+    scale = max(float(np.linalg.norm(generation.goal - generation.start)), model.demos.extent)
+    for end, error in (("start", generation.raw_start_error), ("goal", generation.raw_goal_error)):
+        if error > FAR_END_FRACTION * scale:
+            fixed = ("; the boundary step put it there, changing the shape near it"
+                     if generation.boundary_step != "none" else "; exact_boundaries is off, so the result misses it")
+            warnings.append(f"the raw model output misses the requested {end} by {error:.4g}{fixed}")
+    return warnings
+
+
 def generate(request: GeneralizeRequest, stored: StoredModel, settings: ServiceSettings) -> GeneratedTrajectory:
     """The generalization of ``stored`` for ``request`` (validated; :class:`RequestError` if bad)."""
     start = _endpoint("start", request.start, request.start_positions, stored)
@@ -564,9 +650,10 @@ def generate(request: GeneralizeRequest, stored: StoredModel, settings: ServiceS
     num_samples, rate = _timing(request, stored, settings)
     duration = (num_samples - 1) / rate
     try:
-        trajectory = stored.model.generate(start, goal, num_samples=num_samples, duration=duration)
+        generation = stored.model.generation(start, goal, num_samples=num_samples, duration=duration)
     except (EncoderError, TrajectoryError) as exc:
         raise RequestError(f"model_id: {stored.model_id!r} cannot generate this ({exc})") from None
+    trajectory = generation.trajectory
     t = np.arange(num_samples) / rate
     positions = np.array(trajectory.positions)
     edge_order = 2 if num_samples >= 3 else 1
@@ -583,7 +670,22 @@ def generate(request: GeneralizeRequest, stored: StoredModel, settings: ServiceS
     return GeneratedTrajectory(
         model=ModelInfo.of(stored), t=t, positions=positions, velocities=velocities,
         accelerations=accelerations, orientations=orientations, covariances=covariances, rate=rate,
+        raw_start_error=generation.raw_start_error, raw_goal_error=generation.raw_goal_error,
+        boundary_step=generation.boundary_step, warnings=tuple(generalization_warnings(stored, generation)),
     )
+
+
+def boundary_summary(result: GeneratedTrajectory, units: str) -> str:
+    """One sentence on the raw output's end errors and the boundary step, for messages."""
+    step = {"none": "no boundary step", "tracking": "boundary tracking applied",
+            "moved": "shape moved onto the ends"}[result.boundary_step]
+    return (f"raw output start error {result.raw_start_error:.3g} {units}, goal error "
+            f"{result.raw_goal_error:.3g} {units}; {step}")
+
+
+def with_warnings(message: str, warnings: Sequence[str]) -> str:
+    """``message`` followed by one ``WARNING: ...`` sentence per warning."""
+    return "".join([message] + [f". WARNING: {warning}" for warning in warnings])
 
 
 # ---------------------------------------------------------------------- the service
@@ -618,14 +720,14 @@ class MotionPrimitivesService:
 
     def learn(self, request: LearnRequest) -> LearnResponse:
         def run() -> LearnResponse:
-            stored = learn_model(request, self.settings, now_ns=self.clock_ns())
+            stored, warnings = learn_model_with_warnings(request, self.settings, now_ns=self.clock_ns())
             self.store.save(stored)
             info = ModelInfo.of(stored)
             units = "m" if stored.metadata.cartesian else "joint units"
-            return LearnResponse(True, (
+            return LearnResponse(True, with_warnings(
                 f"learned {info.model_id!r}: {info.encoder} K={info.num_kernels} from {info.num_demonstrations} "
-                f"demonstrations, {info.num_parameters} parameters, training RMSE {info.training_rmse:.4g} {units}"
-            ), info)
+                f"demonstrations, {info.num_parameters} parameters, training RMSE {info.training_rmse:.4g} {units}",
+                warnings), info)
 
         return self._guarded("learn", run, lambda message: LearnResponse(False, message))
 
@@ -636,10 +738,10 @@ class MotionPrimitivesService:
             if not isinstance(stream, (bool, np.bool_)):
                 raise RequestError(f"stream: expected true or false, got {stream!r}")
             result = generate(request, stored, self.settings)
-            return GeneralizeResponse(True, (
+            units = "m" if stored.metadata.cartesian else "joint units"
+            return GeneralizeResponse(True, with_warnings(
                 f"generated {result.num_samples} samples at {result.rate:g} Hz over {result.t[-1]:.3f} s "
-                f"from {stored.model_id!r}"
-            ), result, bool(stream))
+                f"from {stored.model_id!r}; {boundary_summary(result, units)}", result.warnings), result, bool(stream))
 
         return self._guarded("generalize", run, lambda message: GeneralizeResponse(False, message))
 
@@ -657,5 +759,6 @@ class MotionPrimitivesService:
 __all__ = [
     "MODEL_ID_PATTERN", "DeleteResponse", "GeneralizeRequest", "GeneralizeResponse", "GeneratedTrajectory",
     "LearnRequest", "LearnResponse", "ModelInfo", "MotionPrimitivesService", "Pose", "RequestError",
-    "ServiceSettings", "generate", "learn_model", "parse_parameters_yaml", "resolve_bag_path",
+    "ServiceSettings", "boundary_summary", "generalization_warnings", "generate", "learn_model",
+    "learn_model_with_warnings", "learning_warnings", "parse_parameters_yaml", "resolve_bag_path", "with_warnings",
 ]

@@ -6,6 +6,7 @@ fails on a wrong field name, a missing field or a wrong type.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from functools import lru_cache
 
@@ -152,7 +153,8 @@ def test_generalize_response_covariances_row_major():
     result = cartesian_result(num=4)
     response = store().types[response_type](success=False, message="", path=cv.path_message(factory(), None, 0),
                                              trajectory=cv.joint_trajectory_message(factory(), None, 0),
-                                             covariances=np.zeros(0))
+                                             covariances=np.zeros(0), raw_start_error=0.0, raw_goal_error=0.0,
+                                             boundary_tracking=False)
     cv.fill_generalize_response(response, factory(), GeneralizeResponse(True, "ok", result), STAMP)
     decoded = round_trip(response, response_type)
     assert decoded.success and decoded.message == "ok" and decoded.covariances.shape == (4 * 9,)
@@ -163,6 +165,21 @@ def test_generalize_response_covariances_row_major():
     cv.fill_generalize_response(response, factory(), GeneralizeResponse(False, "rate: bad"), STAMP)
     failed = round_trip(response, response_type)
     assert (failed.success, failed.message, failed.path.poses, failed.trajectory.points) == (False, "rate: bad", [], [])
+    assert (failed.raw_start_error, failed.raw_goal_error, failed.boundary_tracking) == (0.0, 0.0, False)
+
+
+def test_generalize_response_reports_the_raw_end_errors_and_the_boundary_step():
+    """The raw output's end errors and whether a boundary step was applied reach the message."""
+    response_type = "motion_primitives_ros/msg/Generalize_Response"
+    result = dataclasses.replace(cartesian_result(num=4), raw_start_error=0.25, raw_goal_error=1.5e-3,
+                                 boundary_step="tracking")
+    response = store().types[response_type](success=False, message="", path=cv.path_message(factory(), None, 0),
+                                             trajectory=cv.joint_trajectory_message(factory(), None, 0),
+                                             covariances=np.zeros(0), raw_start_error=0.0, raw_goal_error=0.0,
+                                             boundary_tracking=False)
+    cv.fill_generalize_response(response, factory(), GeneralizeResponse(True, "ok", result), STAMP)
+    decoded = round_trip(response, response_type)
+    assert (decoded.raw_start_error, decoded.raw_goal_error, decoded.boundary_tracking) == (0.25, 1.5e-3, True)
 
 
 def test_learn_list_delete_responses():
@@ -216,7 +233,9 @@ def test_srv_fields_are_the_public_contract():
     assert fields("motion_primitives_ros/msg/Learn_Response") == ["success", "message", "model"]
     assert fields("motion_primitives_ros/msg/Generalize_Request") == [
         "model_id", "start", "goal", "start_positions", "goal_positions", "duration", "rate", "stream"]
-    assert fields("motion_primitives_ros/msg/Generalize_Response") == ["success", "message", "path", "trajectory", "covariances"]
+    assert fields("motion_primitives_ros/msg/Generalize_Response") == [
+        "success", "message", "path", "trajectory", "covariances", "raw_start_error", "raw_goal_error",
+        "boundary_tracking"]
     assert fields("motion_primitives_ros/msg/ListModels_Response") == ["models"]
     assert fields("motion_primitives_ros/msg/DeleteModel_Request") == ["model_id"]
     assert fields("motion_primitives_ros/msg/DeleteModel_Response") == ["success", "message"]

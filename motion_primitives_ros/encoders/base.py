@@ -348,6 +348,9 @@ class Model(ABC):
 
     #: True where start and goal are met by construction (exact_boundaries is a no-op).
     boundary_exact: ClassVar[bool] = False
+    #: False for an encoder that only reconstructs (tbGMR): a new start and goal do not
+    #: change its shape, only where it is put (DESIGN §1).
+    generalizes: ClassVar[bool] = True
 
     def __init__(self, encoder: Encoder, demos: DemoSummary) -> None:
         self.encoder = encoder

@@ -77,12 +77,13 @@ q_k = −Σ_k⁻¹ (x − μ_k)), so stiff fitted models cannot blow up the way 
 does. ``timing`` says how ``generate(start, goal, duration)`` fits the autonomous system to
 a requested duration:
 
-- ``"retimed"`` (default): integrate from the start until within ``goal_tolerance`` of the
-  goal (as ``seds*``), then re-time that path uniformly onto the requested samples
-  (t ↦ t · T_run / T, cubic spline of the 10 ms samples): the path is a solution of the
-  stable system, only its clock is scaled, so it arrives whatever the duration; with
-  ``exact_boundaries`` (the default) the boundary-exact tracking closes the last
-  ``goal_tolerance``;
+- ``"retimed"`` (default): integrate for the requested samples; if that ends farther than
+  ``goal_tolerance`` from the goal, integrate from the start until within it instead (as
+  ``seds*``, taking T_run) and re-time that path uniformly onto the requested samples
+  (t ↦ t · T_run / T, cubic spline of the sample-period samples). The path is a solution
+  of the stable system, only its clock is scaled, so it arrives whatever the duration;
+  with ``exact_boundaries`` (the default) the boundary-exact tracking closes the last
+  ``goal_tolerance`` at most;
 - ``"fixed"``: integrate for the requested samples as they are (the paper's ``seds``), which
   stops wherever the system is at that time (decimetres from the goal when it is slow).
 
@@ -990,12 +991,12 @@ class SEDSModel(Model):
         return t, positions, reached
 
     def _generate(self, start: np.ndarray, goal: np.ndarray, t: np.ndarray) -> np.ndarray:
-        if self.hyperparameters["timing"] == "retimed":
+        positions = self.dynamics.integrate(start - goal, t - t[0], self.hyperparameters["integrator"]) + goal
+        arrived = np.linalg.norm(positions[-1] - goal) <= self.length("goal_tolerance")
+        if self.hyperparameters["timing"] == "retimed" and not arrived:
             run_t, run_positions, _ = self._run_until_goal(start, goal)
             clock = (t - t[0]) * (run_t[-1] / (t[-1] - t[0]))  # uniform re-timing (module doc)
             positions = interpolate.CubicSpline(run_t, run_positions, axis=0)(clock)
-        else:
-            positions = self.dynamics.integrate(start - goal, t - t[0], self.hyperparameters["integrator"]) + goal
         positions[0] = start  # the integration starts there; keep it free of rounding
         return positions
 

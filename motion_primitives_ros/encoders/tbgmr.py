@@ -192,6 +192,8 @@ def phase_of(t: np.ndarray) -> np.ndarray:
 class TBGMRModel(Model):
     """A GMM over (phase, position); GMR gives the mean and covariance of x given s."""
 
+    generalizes = False
+
     encoder: TBGMREncoder
 
     def __init__(self, encoder: TBGMREncoder, demos: DemoSummary, mixture: GaussianMixture) -> None:

@@ -12,6 +12,7 @@ import numpy as np
 from ..bags.model import LabeledDemonstration
 from ..encoders import make_encoder
 from ..files import write_atomically
+from .runner import paper_hyperparameters
 
 
 def _pyplot():
@@ -95,7 +96,7 @@ def example_plot(demo: LabeledDemonstration, models: Sequence[str], kernels: Seq
                     label="human")
         for name in models:
             try:
-                generated = make_encoder(name, k).fit([target]).generate()
+                generated = make_encoder(name, k, **paper_hyperparameters(name)).fit([target]).generate()
             except ValueError:
                 continue
             lines = top.plot(generated.t, generated.positions, linewidth=1)

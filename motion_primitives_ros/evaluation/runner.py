@@ -5,9 +5,15 @@ that scenario. Its per-movement records are written to ``DIR/tasks/<id>.json``
 atomically when it finishes, so an interrupted run restarts where it stopped and a
 finished task is never computed twice.
 
+Every spec fits with the paper's configuration, pinned in :data:`PAPER_HYPERPARAMETERS`
+(every hyperparameter, at the paper's absolute values, and the raw outputs:
+``exact_boundaries`` off, ProMP conditioned on the start only, SEDS integrated for fixed
+time), so the tables never move because a library default did (DESIGN §4.6).
+
 Variants that share a fit are produced from the same model: ``+exact`` is the
 boundary-exact tracking of DESIGN §4.6 applied to the generated mean (what
-``make_encoder(..., exact_boundaries=True)`` does), ``seds*`` is SEDS integrated with
+``make_encoder(..., exact_boundaries=True)`` does for every encoder but tbGMR, which
+moves its shape onto the ends instead), ``seds*`` is SEDS integrated with
 relaxed time (``SEDSModel.relaxed_run``: success when within 5 mm of the goal in
 72.5–138 % of the human's duration; its error is then the RMS after down-sampling the
 longer trajectory, as for d_h).
@@ -29,6 +35,34 @@ from ..files import write_atomically
 from ..metrics import endpoint_error, human_variance, rmse
 from . import protocol
 
+
+
+#: The paper's configuration of every encoder (appendix, hyperparameters; DESIGN §4): every
+#: hyperparameter, with the raw outputs the paper compares. The library's own defaults
+#: (exact ends, extent-relative lengths, ProMP start-and-goal conditioning, SEDS re-timed)
+#: serve a robot and may change; these do not. tbGMR's "paper" is its per-K ε table.
+PAPER_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
+    "dmp": {"kappa": None, "alpha_z": 25.0, "beta_z": None, "learning": "delta", "scale_threshold": 0.01,
+            "generalization": "goal", "changed_threshold": 0.02, "exact_boundaries": False},
+    "ocp": {"q1": 1.0, "q2": 0.1, "R": 1e-12, "generalization": "goal", "changed_threshold": 0.02,
+            "exact_boundaries": False},
+    "tbgmr": {"regularization": "paper", "max_iterations": 100.0, "tolerance": 1e-10, "exact_boundaries": False},
+    "tpgmm": {"regularization": 1e-6, "low_pass": True, "cutoff_hz": 3.0, "max_iterations": 100.0,
+              "tolerance": 1e-5, "exact_boundaries": False},
+    "promp": {"width": 0.85, "ridge": 1e-8, "prior_std": 0.01, "prior_length": 0.2, "observation_std": 1e-4,
+              "conditioning": "start", "exact_boundaries": False},
+    "seds": {"seed": 0, "stability_margin": 0.05, "max_restarts": 20, "many_demos": 10, "max_restarts_many": 2,
+             "jitter": 0.3, "refinement_iterations": 100, "reproduction_weight": 1.0,
+             "reproduction_iterations": 100, "em_regularization": 1e-3, "velocity_window": 9,
+             "velocity_order": 3, "integrator": "LSODA", "reproduction_tolerance": 0.02,
+             "goal_tolerance": 0.005, "timing": "fixed", "exact_boundaries": False},
+}
+
+
+def paper_hyperparameters(encoder: str, **overrides: Any) -> dict[str, Any]:
+    """The pinned paper configuration of ``encoder``, with ``overrides`` (e.g. an appendix
+    variant's ``generalization``)."""
+    return {**PAPER_HYPERPARAMETERS[encoder], **overrides}
 
 
 @dataclass(frozen=True)
@@ -65,18 +99,21 @@ def default_specs(kernels: Sequence[int] = ALL_KERNELS, variants: bool = False) 
     """The paper's comparison: every framework in the scenarios it supports."""
     kernels = tuple(kernels)
     seds_kernels = tuple(k for k in kernels if k in SEDS_KERNELS)  # none: SEDS is left out
+    paper = paper_hyperparameters
     specs = [
-        ModelSpec("dmp", kernels, ("reconstruction",) + GENERALIZATION),
-        ModelSpec("ocp", kernels, ("reconstruction",) + GENERALIZATION),
-        ModelSpec("tbgmr", kernels, ("reconstruction",), ("plain", "exact")),
-        ModelSpec("tpgmm", kernels, GENERALIZATION, ("plain", "exact")),
-        ModelSpec("seds", seds_kernels, ("reconstruction",) + GENERALIZATION, ("plain", "relaxed")),
-        ModelSpec("promp", kernels, ("reconstruction",) + GENERALIZATION, ("plain", "exact")),
+        ModelSpec("dmp", kernels, ("reconstruction",) + GENERALIZATION, hyperparameters=paper("dmp")),
+        ModelSpec("ocp", kernels, ("reconstruction",) + GENERALIZATION, hyperparameters=paper("ocp")),
+        ModelSpec("tbgmr", kernels, ("reconstruction",), ("plain", "exact"), hyperparameters=paper("tbgmr")),
+        ModelSpec("tpgmm", kernels, GENERALIZATION, ("plain", "exact"), hyperparameters=paper("tpgmm")),
+        ModelSpec("seds", seds_kernels, ("reconstruction",) + GENERALIZATION, ("plain", "relaxed"),
+                  hyperparameters=paper("seds")),
+        ModelSpec("promp", kernels, ("reconstruction",) + GENERALIZATION, ("plain", "exact"),
+                  hyperparameters=paper("promp")),
     ]
     if variants:  # the appendix's DMP/OCP generalization variants
         for name in ("dmp", "ocp"):
             for method in ("endpoint", "distance"):
-                specs.append(ModelSpec(name, kernels, GENERALIZATION, hyperparameters={"generalization": method},
+                specs.append(ModelSpec(name, kernels, GENERALIZATION, hyperparameters=paper(name, generalization=method),
                                        label=f"{name}/{method}"))
     return [spec for spec in specs if spec.encoder in ENCODERS and spec.kernels]
 
@@ -91,9 +128,14 @@ class Task:
     @property
     def id(self) -> str:
         """Names what the task computes — not which other K or scenarios the run asked for,
-        so a run with fewer kernels or parts reuses the tasks of a larger one."""
+        so a run with fewer kernels or parts reuses the tasks of a larger one. Hyperparameters
+        enter as their departures from the pinned paper configuration, so the ids of runs
+        from before it was pinned (which computed the same) stay valid."""
+        pinned = PAPER_HYPERPARAMETERS.get(self.spec.encoder, {})
+        overrides = {key: value for key, value in self.spec.hyperparameters.items()
+                     if key not in pinned or pinned[key] != value}
         fit = {"encoder": self.spec.encoder, "variants": self.spec.variants,
-               "hyperparameters": self.spec.hyperparameters, "label": self.spec.label}
+               "hyperparameters": overrides, "label": self.spec.label}
         text = json.dumps([fit, self.kernels, self.participant, self.scenario], sort_keys=True)
         digest = hashlib.sha1(text.encode()).hexdigest()[:12]
         return f"{self.scenario}-{self.spec.name.replace('/', '_')}-K{self.kernels}-{self.participant}-{digest}"
