@@ -449,7 +449,7 @@ def training_rmse(model: Any, demos: Sequence[Trajectory]) -> float:
 
 def learning_warnings(demos: Sequence[LabeledDemonstration], action: str, model: Any, fit_error: float) -> list[str]:
     """Warnings for a fitted model: several actions pooled because ``action`` was empty,
-    and a training RMSE above ``POOR_FIT_FRACTION`` of the demonstrations' extent."""
+    and those of :func:`_model_warnings`."""
     warnings = []
     actions = sorted({demo.action for demo in demos if demo.action})
     if not action and len(actions) > 1:
@@ -457,18 +457,26 @@ def learning_warnings(demos: Sequence[LabeledDemonstration], action: str, model:
             f"action was empty, so demonstrations of {len(actions)} actions were pooled into one model "
             f"({', '.join(actions)}); give action to learn one of them"
         )
-    warnings += _poor_fit_warnings(model, fit_error)
+    warnings += _model_warnings(model, fit_error)
     return warnings
 
 
-def _poor_fit_warnings(model: Any, fit_error: float) -> list[str]:
-    extent = model.demos.extent
-    if not fit_error > POOR_FIT_FRACTION * extent:
-        return []
-    reason = (" (tbgmr encodes one shape: learned from movements to different goals, it averages them)"
-              if not model.generalizes and model.demos.count > 1 else "")
-    return [f"the model reproduces its own demonstrations poorly: training RMSE {fit_error:.4g} is "
-            f"{fit_error / extent:.0%} of their extent {extent:.4g}{reason}"]
+def _model_warnings(model: Any, fit_error: float) -> list[str]:
+    """A training RMSE above ``POOR_FIT_FRACTION`` of the demonstrations' extent, and a model
+    that does not generalize learned from demonstrations whose ends spread more than
+    ``FAR_END_FRACTION`` of it (its one shape is then their average)."""
+    extent, warnings = model.demos.extent, []
+    if fit_error > POOR_FIT_FRACTION * extent:
+        warnings.append(f"the model reproduces its own demonstrations poorly: training RMSE {fit_error:.4g} is "
+                        f"{fit_error / extent:.0%} of their extent {extent:.4g}")
+    ends = np.vstack([model.demos.starts, model.demos.goals])
+    spread = float(np.max(np.linalg.norm(np.vstack([model.demos.starts - model.demos.starts.mean(axis=0),
+                                                     model.demos.goals - model.demos.goals.mean(axis=0)]), axis=1)))
+    if not model.generalizes and ends.shape[0] > 2 and spread > FAR_END_FRACTION * extent:
+        warnings.append(f"{model.name} encodes one shape and was learned from demonstrations whose starts or goals "
+                        f"lie up to {spread:.4g} apart from their mean: the shape is their average, suited to none "
+                        f"of them in particular; learn it from repetitions of one movement")
+    return warnings
 
 
 def learn_model(request: LearnRequest, settings: ServiceSettings, *, now_ns: int | None = None) -> StoredModel:
@@ -633,12 +641,13 @@ def generalization_warnings(stored: StoredModel, generation: Any) -> list[str]:
         put = ("its learned shape was moved onto the requested start and goal"
                if generation.boundary_step == "moved" else "its learned shape was returned where it was learned")
         warnings.append(f"{model.name} does not generalize: {put}, not adapted to them")
-    warnings += _poor_fit_warnings(model, stored.metadata.training_rmse)
+    warnings += _model_warnings(model, stored.metadata.training_rmse)
     scale = max(float(np.linalg.norm(generation.goal - generation.start)), model.demos.extent)
     for end, error in (("start", generation.raw_start_error), ("goal", generation.raw_goal_error)):
         if error > FAR_END_FRACTION * scale:
-            fixed = ("; the boundary step put it there, changing the shape near it"
-                     if generation.boundary_step != "none" else "; exact_boundaries is off, so the result misses it")
+            fixed = {"none": "; exact_boundaries is off, so the result misses it",
+                     "tracking": "; boundary tracking put it there, changing the shape near it",
+                     "moved": "; the shape was moved there"}[generation.boundary_step]
             warnings.append(f"the raw model output misses the requested {end} by {error:.4g}{fixed}")
     return warnings
 

@@ -28,9 +28,14 @@ def grid_demos():
     return [demo for goal in goals for demo in repetitions(S, goal, 3, rng)]
 
 
+#: The paper's setting (start-only conditioning, absolute 1 cm prior and 0.1 mm observation
+#: noise, the raw conditioned mean), which the conditioning tests below compute by hand.
+PAPER = dict(conditioning="start", prior_std="paper", observation_std="paper", exact_boundaries=False)
+
+
 @pytest.fixture(scope="module")
 def grid_model(grid_demos):
-    return make_encoder("promp", 9).fit(grid_demos)
+    return make_encoder("promp", 9, **PAPER).fit(grid_demos)
 
 
 NEW_START = S + np.array([0.01, -0.005, 0.003])
@@ -97,8 +102,8 @@ def test_weight_gaussian_is_the_sample_mean_and_covariance_plus_the_prior(moveme
     per_demo = np.array([m.weight_mean for m in encoder.fit_each(movements[:8])])
     model = encoder.fit(movements[:8])
     np.testing.assert_allclose(model.weight_mean, per_demo.mean(axis=0), atol=1e-14)
-    np.testing.assert_allclose(model.weight_covariance - encoder.prior(3, movement_extent(movements[:8])), np.cov(per_demo.T, bias=True),
-                               atol=1e-14)
+    prior = encoder.prior(3, movement_extent(movements[:8]))
+    np.testing.assert_allclose(model.weight_covariance - prior, np.cov(per_demo.T, bias=True), atol=1e-14)
     assert np.linalg.eigvalsh(model.weight_covariance)[0] > 0.0  # 8 demos < 15 weights: regular anyway
 
 
@@ -165,7 +170,7 @@ def test_via_points_commute(grid_model):
 
 
 def test_no_conditioning_returns_the_mean_shifted_to_the_goal(grid_demos):
-    model = make_encoder("promp", 9, conditioning="none").fit(grid_demos)
+    model = make_encoder("promp", 9, conditioning="none", exact_boundaries=False).fit(grid_demos)
     a = model.generate(NEW_START, NEW_GOAL)
     b = model.generate(NEW_START + 0.05, NEW_GOAL)
     np.testing.assert_array_equal(a.positions, b.positions)

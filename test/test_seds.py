@@ -31,6 +31,11 @@ from motion_primitives_ros.encoders.seds import (
 from motion_primitives_ros.synthetic import human_like_set, point_to_point
 
 
+#: The paper's SEDS (its success test's absolute 2 cm / 5 mm, fixed-time integration, raw
+#: output), which the fit and generation tests below check; the library defaults differ.
+PAPER = dict(reproduction_tolerance="paper", goal_tolerance="paper", timing="fixed", exact_boundaries=False)
+
+
 @pytest.fixture(scope="module")
 def movements() -> list[Trajectory]:
     return human_like_set(12, seed=3)
@@ -39,7 +44,7 @@ def movements() -> list[Trajectory]:
 @pytest.fixture(scope="module")
 def fitted(movements):
     """One model per movement for K = 3…7 (60 fits)."""
-    return {k: [make_encoder("seds", k).fit([m]) for m in movements] for k in range(3, 8)}
+    return {k: [make_encoder("seds", k, **PAPER).fit([m]) for m in movements] for k in range(3, 8)}
 
 
 # ---------------------------------------------------------------------- counts
@@ -198,8 +203,8 @@ def test_reproduction_stage_rescues_most_fits_the_mse_optimum_fails():
     # K = 3, one attempt each: the MSE optimum fails the paper's test on about half of these
     # movements (it leaves the start too fast); J + βP rescues nearly all of them.
     movements = human_like_set(26, seed=0)
-    mse_only = make_encoder("seds", 3, reproduction_weight=0.0, max_restarts=0)
-    staged = make_encoder("seds", 3, max_restarts=0)
+    mse_only = make_encoder("seds", 3, reproduction_weight=0.0, max_restarts=0, **PAPER)
+    staged = make_encoder("seds", 3, max_restarts=0, **PAPER)
     failed = [m for m in movements if not mse_only.fit([m]).optimization_success]
     assert len(failed) >= 6
     rescued = [staged.fit([m]) for m in failed]
@@ -211,7 +216,7 @@ def test_reproduction_stage_rescues_most_fits_the_mse_optimum_fails():
 
 
 def test_fits_are_deterministic_given_the_seed(movements):
-    encoder = make_encoder("seds", 3, seed=11)
+    encoder = make_encoder("seds", 3, seed=11, **PAPER)
     first, second = encoder.fit([movements[0]]), encoder.fit([movements[0]])
     np.testing.assert_array_equal(first.dynamics.matrices, second.dynamics.matrices)
     np.testing.assert_array_equal(first.generate().positions, second.generate().positions)
@@ -219,7 +224,8 @@ def test_fits_are_deterministic_given_the_seed(movements):
 
 def test_restarts_are_bounded_and_reported():
     demo = human_like_set(1, seed=2)[0]
-    model = make_encoder("seds", 1, max_restarts=2, refinement_iterations=0, reproduction_iterations=0).fit([demo])
+    model = make_encoder("seds", 1, max_restarts=2, refinement_iterations=0, reproduction_iterations=0,
+                         **PAPER).fit([demo])
     assert not model.optimization_success  # one linear system cannot bend like a human
     assert model.fit_report.attempts == 3 and model.fit_report.restarts == 2
     assert np.linalg.eigvalsh(model.dynamics.matrices[0] + model.dynamics.matrices[0].T).max() < 0
@@ -237,7 +243,7 @@ def test_many_demonstration_fits_get_the_smaller_restart_bound():
 
 def test_joint_space_and_several_demonstrations():
     demos = human_like_set(3, seed=4, dim=6)
-    model = make_encoder("seds", 4, max_restarts=2).fit(demos)  # shape and stability here, not success
+    model = make_encoder("seds", 4, max_restarts=2, **PAPER).fit(demos)  # shape and stability here, not success
     assert model.dim == 6 and model.num_parameters == 4 * 105
     assert np.linalg.eigvalsh(model.dynamics.matrices + np.swapaxes(model.dynamics.matrices, 1, 2)).max() < 0
     start, goal = demos[1].start + 0.05, demos[1].goal
@@ -326,13 +332,13 @@ def test_jacobian_matches_finite_differences(fitted):
 
 
 def test_generation_timing_and_exact_boundaries(movements):
-    model = make_encoder("seds", 5, exact_boundaries=True).fit([movements[0]])
+    model = make_encoder("seds", 5, **{**PAPER, "exact_boundaries": True}).fit([movements[0]])
     start, goal = movements[0].start + np.array([0.05, 0.0, 0.0]), movements[0].goal
     fixed = model.generate(start, goal, num_samples=50)
     assert fixed.num_samples == 50
     np.testing.assert_allclose(fixed.start, start, atol=1e-9)
     np.testing.assert_allclose(fixed.goal, goal, atol=1e-9)
-    plain = make_encoder("seds", 5).fit([movements[0]])
+    plain = make_encoder("seds", 5, **PAPER).fit([movements[0]])
     free = plain.generate(start, goal, duration=0.5)
     np.testing.assert_allclose(np.diff(free.t), movements[0].sample_period)
     np.testing.assert_array_equal(free.start, start)
