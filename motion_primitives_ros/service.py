@@ -347,6 +347,9 @@ def _segmentation(options: object) -> Segmentation:
         if key not in known:
             raise RequestError(f"{where}.{key}: unknown; valid: {sorted(known)}")
         kind = known[key]
+        if key == "speed_threshold" and value == "auto":
+            values[key] = value
+            continue
         if kind is str:
             values[key] = _text(f"{where}.{key}", value) or None
             continue

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from motion_primitives_ros import Trajectory, make_encoder, model_from_dict
+from motion_primitives_ros.bags.segmentation import Segmentation, split_at_pauses
 from motion_primitives_ros.cli import main
 from motion_primitives_ros.encoders import ENCODERS, EncoderError
 from motion_primitives_ros.encoders.base import movement_extent
@@ -130,6 +131,22 @@ def test_reconstruction_relative_error_does_not_depend_on_the_scale(name):
     reference = _relative_rmse(name, demos, 1.0)
     for scale in (0.1, 10.0):
         assert _relative_rmse(name, demos, scale) <= 1.5 * reference, scale
+
+
+def test_segmentation_splits_a_stream_alike_at_any_scale(cartesian):
+    """The 'auto' speed threshold follows the stream's peak speed: ×0.01 (or radians) splits alike."""
+    period, rest = 0.01, np.zeros((40, 3))
+    pieces = [rest + cartesian[0].start, cartesian[0].positions, rest + cartesian[0].goal,
+              cartesian[1].positions - cartesian[1].start + cartesian[0].goal, rest + cartesian[0].goal]
+    positions = np.vstack(pieces)
+    t = np.arange(len(positions)) * period
+    ranges = split_at_pauses(t, positions, Segmentation())
+    assert len(ranges) == 2
+    assert split_at_pauses(t, positions * 0.01, Segmentation()) == ranges
+    assert split_at_pauses(t, positions * 100.0, Segmentation()) == ranges
+    assert split_at_pauses(t, positions * 0.01, Segmentation(speed_threshold=0.05)) == []  # absolute: too slow
+    with pytest.raises(ValueError, match="speed_threshold: 'fast' must be a positive speed or 'auto'"):
+        Segmentation(speed_threshold="fast")
 
 
 def test_auto_lengths_follow_the_extent_and_paper_names_the_absolute_values(cartesian):

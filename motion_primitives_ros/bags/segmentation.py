@@ -6,7 +6,10 @@ Two ways, both configured by :class:`Segmentation`:
   ``v_i = ||x_{i+k} − x_{i−k}|| / (t_{i+k} − t_{i−k})`` with ``k = max(1, round(window / Δt))``
   (Δt the median sample period), so a millimetre of tracking noise at 100 Hz does not look
   like motion (≈ 0.014 m/s at the default 50 ms). Samples with ``v_i > speed_threshold``
-  are moving. A pause is a run of still samples lasting at least ``min_pause`` seconds,
+  are moving; ``speed_threshold`` ``"auto"`` (default) is :data:`RELATIVE_SPEED_THRESHOLD`
+  times the stream's peak windowed speed, so a stream in any unit or at any scale splits
+  alike (a human arm movement peaks near 1 m/s: about the former absolute 0.05 m/s), a
+  number is taken in stream units per second. A pause is a run of still samples lasting at least ``min_pause`` seconds,
   or a gap in the stamps of at least ``min_pause``; shorter dips in speed inside a
   movement are bridged. Each movement keeps one still sample on either side (the hand at
   rest), and movements with fewer than ``min_length`` samples are dropped.
@@ -24,30 +27,44 @@ from dataclasses import dataclass
 import numpy as np
 
 
+#: ``speed_threshold="auto"``: this fraction of the stream's peak windowed speed.
+RELATIVE_SPEED_THRESHOLD = 0.05
+AUTO = "auto"
+
+
 @dataclass(frozen=True)
 class Segmentation:
     """How to split a continuous stream into demonstrations (see the module docstring).
 
-    Defaults: ``speed_threshold`` 0.05 (stream units per second: m/s for poses and points,
-    rad/s for joint states), ``min_pause`` 0.2 s, ``min_length`` 10 samples, ``window``
-    0.05 s for the speed estimate, ``topic`` None (split at pauses).
+    Defaults: ``speed_threshold`` ``"auto"`` (0.05 of the stream's peak speed; or a number
+    in stream units per second: m/s for poses and points, rad/s for joint states),
+    ``min_pause`` 0.2 s, ``min_length`` 10 samples, ``window`` 0.05 s for the speed
+    estimate, ``topic`` None (split at pauses).
     """
 
-    speed_threshold: float = 0.05
+    speed_threshold: float | str = AUTO
     min_pause: float = 0.2
     min_length: int = 10
     topic: str | None = None
     window: float = 0.05
 
     def __post_init__(self) -> None:
-        if not np.isfinite(self.speed_threshold) or self.speed_threshold <= 0:
-            raise ValueError(f"speed_threshold: {self.speed_threshold!r} must be a positive speed")
+        if self.speed_threshold != AUTO and (
+                isinstance(self.speed_threshold, (str, bool)) or not np.isfinite(self.speed_threshold)
+                or self.speed_threshold <= 0):
+            raise ValueError(f"speed_threshold: {self.speed_threshold!r} must be a positive speed or 'auto'")
         if not np.isfinite(self.min_pause) or self.min_pause <= 0:
             raise ValueError(f"min_pause: {self.min_pause!r} must be a positive duration in seconds")
         if int(self.min_length) != self.min_length or self.min_length < 2:
             raise ValueError(f"min_length: {self.min_length!r} must be an integer of at least 2 samples")
         if not np.isfinite(self.window) or self.window <= 0:
             raise ValueError(f"window: {self.window!r} must be a positive duration in seconds")
+
+    def threshold(self, speeds: np.ndarray) -> float:
+        """The speed above which a sample is moving, for a stream's windowed ``speeds``."""
+        if self.speed_threshold == AUTO:
+            return RELATIVE_SPEED_THRESHOLD * float(np.max(speeds, initial=0.0))
+        return float(self.speed_threshold)
 
 
 def windowed_speed(t: np.ndarray, positions: np.ndarray, window: float) -> np.ndarray:
@@ -66,7 +83,8 @@ def split_at_pauses(t: np.ndarray, positions: np.ndarray, segmentation: Segmenta
     count = t.shape[0]
     if count < 2:
         return []
-    moving = windowed_speed(t, positions, segmentation.window) > segmentation.speed_threshold
+    speeds = windowed_speed(t, positions, segmentation.window)
+    moving = speeds > segmentation.threshold(speeds)
     gap_after = np.diff(t) >= segmentation.min_pause          # a break between i and i + 1
     # runs of moving samples, also cut at stamp gaps
     edges = np.diff(np.concatenate(([0], moving.astype(np.int8), [0])))
