@@ -107,16 +107,15 @@ def relative_rmse(name: str, options: dict, demos: Sequence[Trajectory], scale: 
 def table_scales() -> None:
     demos = human_like_set(8, seed=6)
     print("\n### 2. Reconstruction RMSE / extent of the same movements scaled ×0.1, ×1, ×10\n\n"
-          "8 synthetic movements (extent E ≈ 0.2 m at ×1), median of RMSE / E in %; "
-          "ratio = worst scale / ×1.\n")
-    print("| encoder | K | old ×0.1 | old ×1 | old ×10 | old ratio | new ×0.1 | new ×1 | new ×10 | new ratio |")
+          "8 synthetic movements (extent E ≈ 0.2 m at ×1; SEDS: the first 4), median of RMSE / E in %; "
+          "spread = largest / smallest of the three.\n")
+    print("| encoder | K | old ×0.1 | old ×1 | old ×10 | old spread | new ×0.1 | new ×1 | new ×10 | new spread |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for name in NAMES:
         cells = []
         for options in configurations(name).values():
             values = [relative_rmse(name, options, demos[:4] if name == "seds" else demos, s) for s in (0.1, 1, 10)]
-            ratio = max(values[0], values[2]) / values[1]
-            cells += [f"{100 * v:.3g}" for v in values] + [f"{ratio:.2f}"]
+            cells += [f"{100 * v:.3g}" for v in values] + [f"{max(values) / min(values):.2f}"]
         print(f"| {name} | {KERNELS[name]} | " + " | ".join(cells) + " |")
 
 
@@ -163,12 +162,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", type=int, default=12, help="many-demo cases of the sample bag (part 1)")
     parser.add_argument("--lasa-step", type=int, default=1, help="every n-th LASA demonstration (part 3)")
+    parser.add_argument("--parts", default="1,2,3", help="which tables (the tbGMR example comes with part 1)")
     args = parser.parse_args()
+    parts = set(args.parts.split(","))
     started = time.perf_counter()
-    issue_example()
-    table_end_errors(args.cases)
-    table_scales()
-    table_lasa(args.lasa_step)
+    if "1" in parts:
+        issue_example()
+        table_end_errors(args.cases)
+    if "2" in parts:
+        table_scales()
+    if "3" in parts:
+        table_lasa(args.lasa_step)
     print(f"\n({time.perf_counter() - started:.0f} s)")
 
 

@@ -130,7 +130,7 @@ def test_reconstruction_relative_error_does_not_depend_on_the_scale(name):
     demos = human_like_set(3 if name == "seds" else 8, seed=6)
     reference = _relative_rmse(name, demos, 1.0)
     for scale in (0.1, 10.0):
-        assert _relative_rmse(name, demos, scale) <= 1.5 * reference, scale
+        assert reference / 1.5 <= _relative_rmse(name, demos, scale) <= 1.5 * reference, scale
 
 
 def test_segmentation_splits_a_stream_alike_at_any_scale(cartesian):

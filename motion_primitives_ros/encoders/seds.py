@@ -19,8 +19,8 @@ constraints hold by construction:
 
 so V(x) = |x|² decreases along every solution, ``V̇ = Σ_k h_k xᵀ(A_k + A_kᵀ)x ≤ −2ε V``,
 hence ``|x(t)| ≤ |x(0)| e^(−ε t)`` from anywhere: ε (``stability_margin``, 1/s) is a
-guaranteed convergence rate, and the relaxed-time cap ``ln(|x0| / 5 mm) / ε`` is long
-enough by that bound.
+guaranteed convergence rate, and the relaxed-time cap ``ln(|x0| / r) / ε`` (r the goal
+tolerance) is long enough by that bound.
 
 Objective (SEDS-MSE): ``J = ½ Σ_n |f(x_n) − ẋ_n|² / Σ_n |ẋ_n|²`` over all samples of
 all demonstrations, in units normalized by the RMS distance to the goal. Its analytic
