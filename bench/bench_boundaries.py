@@ -12,7 +12,8 @@ metres, raw outputs, ProMP conditioned on the start only, SEDS integrated for fi
 2. reconstruction RMSE relative to the movement's extent (RMSE / E) of the same movements
    scaled ×0.1, ×1 and ×10;
 3. LASA reconstruction RMSE at K = 5 and 11 (all 210 demonstrations; SEDS at K = 5 on the
-   first demonstration of each shape, K = 11 is outside its range).
+   first demonstration of every third shape, K = 11 is outside its range), also the new
+   defaults' raw output (``exact_boundaries=False``).
 
     python bench/bench_boundaries.py [--cases 12] [--lasa-step 1]
 
@@ -127,18 +128,19 @@ def table_lasa(step: int) -> None:
     except ValueError as exc:  # LasaUnavailable
         print(f"\n### 3. LASA: skipped ({exc})")
         return
-    print(f"\n### 3. LASA reconstruction RMSE (mm), old → new defaults\n\n{len(demos)} demonstrations "
-          "(SEDS: the first of each shape, K = 5 only); median (q3).\n")
-    print("| encoder | K = 5 old | K = 5 new | K = 11 old | K = 11 new |")
-    print("|---|---|---|---|---|")
+    print(f"\n### 3. LASA reconstruction RMSE (mm), old and new defaults\n\n{len(demos)} demonstrations "
+          "(SEDS: the first of every third shape, K = 5 only); median (q3). \"new, raw\": the new defaults with "
+          "exact_boundaries=False (the raw model output, without the boundary step).\n")
+    print("| encoder | K = 5 old | K = 5 new | K = 5 new, raw | K = 11 old | K = 11 new | K = 11 new, raw |")
+    print("|---|---|---|---|---|---|---|")
     for name in NAMES:
         cells = []
         for kernels in (5, 11):
-            for options in configurations(name).values():
+            for options in [*configurations(name).values(), {"exact_boundaries": False}]:
                 if name == "seds" and kernels == 11:
                     cells.append("—")
                     continue
-                data = demos[::7] if name == "seds" else demos
+                data = demos[::21] if name == "seds" else demos
                 models = make_encoder(name, kernels, **options).fit_each(data)
                 errors = 1e3 * np.array([rmse(m.generate(), d) for m, d in zip(models, data)])
                 cells.append(f"{np.median(errors):.3g} ({np.percentile(errors, 75):.3g})")

@@ -22,7 +22,7 @@
     max_duration: 600.0     # s
     max_samples: 100000
     # default hyperparameters per encoder: each a *string* holding a YAML mapping, e.g.
-    #   dmp: "{exact_boundaries: true}"   (a nested mapping here would become undeclared
+    #   dmp: "{learning: lstsq}"   (a nested mapping here would become undeclared
     #   parameters hyperparameters.seds.* and be ignored); a request's parameters_yaml overrides them
     hyperparameters:
       dmp: ""
