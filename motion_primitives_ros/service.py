@@ -472,10 +472,10 @@ def _model_warnings(model: Any, fit_error: float) -> list[str]:
     if fit_error > POOR_FIT_FRACTION * extent:
         warnings.append(f"the model reproduces its own demonstrations poorly: training RMSE {fit_error:.4g} is "
                         f"{fit_error / extent:.0%} of their extent {extent:.4g}")
-    ends = np.vstack([model.demos.starts, model.demos.goals])
-    spread = float(np.max(np.linalg.norm(np.vstack([model.demos.starts - model.demos.starts.mean(axis=0),
-                                                     model.demos.goals - model.demos.goals.mean(axis=0)]), axis=1)))
-    if not model.generalizes and ends.shape[0] > 2 and spread > FAR_END_FRACTION * extent:
+    starts, goals = model.demos.starts, model.demos.goals
+    offsets = np.vstack([starts - starts.mean(axis=0), goals - goals.mean(axis=0)])
+    spread = float(np.linalg.norm(offsets, axis=1).max())
+    if not model.generalizes and model.demos.count > 1 and spread > FAR_END_FRACTION * extent:
         warnings.append(f"{model.name} encodes one shape and was learned from demonstrations whose starts or goals "
                         f"lie up to {spread:.4g} apart from their mean: the shape is their average, suited to none "
                         f"of them in particular; learn it from repetitions of one movement")
