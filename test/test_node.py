@@ -257,6 +257,9 @@ def test_learn_generalize_list_delete_and_latched_topics(harness):
     assert (point.time_from_start.sec, point.time_from_start.nanosec) == (0, 200_000_000)
     assert len(point.velocities) == 3 and len(point.accelerations) == 3
     assert len(answer.covariances) == 0  # DMP has none
+    # DMP meets its ends by construction: no boundary step, and the message says so
+    assert not answer.boundary_tracking and answer.raw_goal_error < 1e-4 and answer.raw_start_error < 1e-9
+    assert "no boundary step" in answer.message
 
     # Subscribed after the publication: only transient local ("latched") delivers it.
     paths = harness.subscribe(PathMessage, "path", node_module.LATCHED_QOS)
