@@ -206,7 +206,7 @@ class MotionPrimitivesNode(Node):
         for name in sorted(ENCODERS):
             text = self.declare_parameter(f"hyperparameters.{name}", "", _descriptor(
                 f"YAML mapping of default {name} hyperparameters, as a string, overridden by a request's "
-                "parameters_yaml, e.g. '{exact_boundaries: true}'")).value
+                "parameters_yaml, e.g. '{exact_boundaries: false}'")).value
             hyperparameters[name] = parse_parameters_yaml(text, f"hyperparameters.{name}")
         return ServiceSettings(
             model_dir=model_dir, allowed_bag_dirs=tuple(Path(d) for d in allowed if d),  # "" is refused there

@@ -279,7 +279,7 @@ def test_generalize_response_reports_the_raw_end_errors_and_the_boundary_step():
     response = store().types[response_type](success=False, message="", path=cv.path_message(factory(), None, 0),
                                              trajectory=cv.joint_trajectory_message(factory(), None, 0),
                                              covariances=np.zeros(0), raw_start_error=0.0, raw_goal_error=0.0,
-                                             boundary_tracking=False)
+                                             boundary_tracking=False, execution="", execution_error_code=0)
     cv.fill_generalize_response(response, factory(), GeneralizeResponse(True, "ok", result), STAMP)
     decoded = round_trip(response, response_type)
     assert (decoded.raw_start_error, decoded.raw_goal_error, decoded.boundary_tracking) == (0.25, 1.5e-3, True)
