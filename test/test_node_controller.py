@@ -17,12 +17,8 @@ from control_msgs.action import FollowJointTrajectory  # noqa: E402
 from rclpy.action import ActionServer, GoalResponse  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
-from motion_primitives_ros.bags import LabeledDemonstration, write_dataset  # noqa: E402
 from motion_primitives_ros.srv import Generalize, Learn  # noqa: E402
-from motion_primitives_ros.synthetic import point_to_point  # noqa: E402
-
-JOINTS = ("shoulder", "elbow", "wrist")
-NS = 1_000_000_000
+from joint_demos import JOINTS, write_joint_bag  # noqa: E402
 
 
 class FakeController:
@@ -66,13 +62,7 @@ class FakeController:
 
 @pytest.fixture(scope="module")
 def joint_bag(tmp_path_factory):
-    rng = np.random.default_rng(3)
-    demos = [LabeledDemonstration(
-        id=f"j{i}", action="reach", participant="p01", start_label="", target_label="", target_object="",
-        repetition=i + 1, frame_id="", joint_names=JOINTS, stamp_ns=(1_700_000_000 + 5 * i) * NS,
-        trajectory=point_to_point([0.1, -0.5, 1.0], [0.8 + 0.05 * i, -0.2, 0.6], 0.8, lift=0.1, noise=0.0, rng=rng))
-        for i in range(4)]
-    return write_dataset(tmp_path_factory.mktemp("controller_bags") / "joints.mcap", demos, rest=0.5)
+    return write_joint_bag(tmp_path_factory.mktemp("controller_bags"))
 
 
 @pytest.fixture

@@ -16,8 +16,9 @@ import subprocess
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
+
+from joint_demos import write_joint_bag
 
 README = Path(__file__).resolve().parent.parent / "README.md"
 REQUIRE_ROS = os.environ.get("MOTION_PRIMITIVES_REQUIRE_ROS") == "1"
@@ -97,20 +98,6 @@ def test_every_readme_command_is_run_or_skipped_with_a_reason():
         assert any(command.startswith(start) for command in commands), f"SKIPPED names no README command: {start!r}"
 
 
-def _joint_bag(folder: Path) -> Path:
-    from motion_primitives_ros.bags import LabeledDemonstration, write_dataset
-    from motion_primitives_ros.synthetic import point_to_point
-
-    rng = np.random.default_rng(3)
-    demos = [LabeledDemonstration(
-        id=f"j{i}", action="reach", participant="p01", start_label="", target_label="", target_object="",
-        repetition=i + 1, frame_id="", joint_names=("shoulder", "elbow", "wrist"),
-        stamp_ns=(1_700_000_000 + 5 * i) * 1_000_000_000,
-        trajectory=point_to_point([0.1, -0.5, 1.0], [0.8 + 0.05 * i, -0.2, 0.6], 0.8, lift=0.1, noise=0.0, rng=rng))
-        for i in range(4)]
-    return write_dataset(folder / "joints.mcap", demos, rest=0.5)
-
-
 #: what the answer of each command that is run must contain, by the command's start
 EXPECTED = {
     "ros2 launch motion_primitives_ros motion_primitives.launch.py --show-args": "'params_file'",
@@ -133,7 +120,7 @@ def test_the_readme_ros2_commands_work_as_written(tmp_path):
     bag_line = next(command for command in commands if command.startswith("BAG="))
     env = dict(os.environ, HOME=str(tmp_path), ROS_DOMAIN_ID=str(40 + os.getpid() % 50))
     (tmp_path / "bags").mkdir()
-    joint_bag = _joint_bag(tmp_path / "bags")
+    joint_bag = write_joint_bag(tmp_path / "bags")
     # In its own process group with SIGINT's default action, so the group's SIGINT below is
     # Ctrl-C in a terminal, even when this test runs where SIGINT is ignored (a background job).
     node = subprocess.Popen(["bash", "-c", "exec " + next(c for c in commands if c.startswith(NODE_COMMAND))],
