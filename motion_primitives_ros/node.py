@@ -41,6 +41,7 @@ A thin shell: parameters → :class:`ServiceSettings`, service requests →
 
 from __future__ import annotations
 
+import copy
 import sys
 import threading
 import time
@@ -346,35 +347,36 @@ class MotionPrimitivesNode(Node):
     def _hand_off(self, response: Generalize.Response, duration_s: float) -> None:
         """Send ``response.trajectory`` to the controller and wait for its result; fill ``execution``,
         ``execution_error_code`` and, unless it succeeded, ``success`` false and why in ``message``."""
-        name = self.service.settings.controller_action
-        goal = FollowJointTrajectory.Goal(trajectory=response.trajectory)
-        goal.trajectory.header.stamp.sec, goal.trajectory.header.stamp.nanosec = 0, 0  # start at once
-        execution, code, why = "unavailable", 0, (
-            f"no FollowJointTrajectory server at {name!r} within {CONTROLLER_ANSWER_S:g} s (is the controller "
-            "loaded and active?)")
-        if self._controller.wait_for_server(timeout_sec=CONTROLLER_ANSWER_S):
-            sent = self._controller.send_goal_async(goal)
-            execution, why = "timed_out", f"{name!r} did not answer the goal within {CONTROLLER_ANSWER_S:g} s"
-            if _wait(sent, CONTROLLER_ANSWER_S):
-                handle = sent.result()
-                execution, why = "rejected", f"{name!r} rejected the trajectory"
-                if handle.accepted:
-                    finished = handle.get_result_async()
-                    limit = duration_s + self.service.settings.controller_timeout
-                    execution, why = "timed_out", f"{name!r} reported no result within {limit:.3g} s; goal cancelled"
-                    if _wait(finished, limit):
-                        outcome = finished.result()
-                        code = int(outcome.result.error_code)
-                        execution = EXECUTION_STATUS.get(outcome.status, f"status {outcome.status}")
-                        why = f"{name!r} {execution} (error_code {code}{': ' if outcome.result.error_string else ''}" \
-                              f"{outcome.result.error_string})"
-                    else:
-                        handle.cancel_goal_async()
+        execution, code, why = self._execute_on_controller(response.trajectory, duration_s)
         response.execution, response.execution_error_code = execution, code
         if execution != "succeeded":
             response.success = False
             self.get_logger().warning(f"generalize: execution: {why}")
         response.message = f"{response.message}; execution: {why}"
+
+    def _execute_on_controller(self, trajectory: JointTrajectory, duration_s: float) -> tuple[str, int, str]:
+        """(execution, error_code, why) of one FollowJointTrajectory goal for ``trajectory``."""
+        name = self.service.settings.controller_action
+        if not self._controller.wait_for_server(timeout_sec=CONTROLLER_ANSWER_S):
+            return "unavailable", 0, (f"no FollowJointTrajectory server at {name!r} within {CONTROLLER_ANSWER_S:g} s "
+                                      "(is the controller loaded and active?)")
+        goal = FollowJointTrajectory.Goal(trajectory=copy.deepcopy(trajectory))  # the answer keeps its stamp
+        goal.trajectory.header.stamp.sec, goal.trajectory.header.stamp.nanosec = 0, 0  # start at once
+        sent = self._controller.send_goal_async(goal)
+        if not _wait(sent, CONTROLLER_ANSWER_S):
+            return "timed_out", 0, f"{name!r} did not answer the goal within {CONTROLLER_ANSWER_S:g} s"
+        handle = sent.result()
+        if not handle.accepted:
+            return "rejected", 0, f"{name!r} rejected the trajectory"
+        finished = handle.get_result_async()
+        limit = duration_s + self.service.settings.controller_timeout
+        if not _wait(finished, limit):
+            handle.cancel_goal_async()
+            return "timed_out", 0, f"{name!r} reported no result within {limit:.3g} s; goal cancelled"
+        outcome = finished.result()
+        code, detail = int(outcome.result.error_code), outcome.result.error_string
+        execution = EXECUTION_STATUS.get(outcome.status, f"status {outcome.status}")
+        return execution, code, f"{name!r} {execution} (error_code {code}{': ' + detail if detail else ''})"
 
     def _on_list_models(self, request: Any, response: Any) -> Any:
         return self._answer("list_models", response, lambda: cv.fill_list_models_response(

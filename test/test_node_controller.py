@@ -106,6 +106,7 @@ def test_an_accepted_trajectory_that_succeeds_is_reported_with_the_generated_poi
     assert list(sent.trajectory.joint_names) == list(JOINTS)
     assert len(sent.trajectory.points) == len(answer.trajectory.points) == 31
     assert (sent.trajectory.header.stamp.sec, sent.trajectory.header.stamp.nanosec) == (0, 0)
+    assert answer.trajectory.header.stamp.sec > 0  # the answer keeps its generation stamp
     np.testing.assert_array_equal(sent.trajectory.points[-1].positions, answer.trajectory.points[-1].positions)
 
 

@@ -841,17 +841,21 @@ class SEDSEncoder(Encoder):
         budget = max(1, h["refinement_iterations"] + h["reproduction_iterations"])  # optimizer steps per attempt
         steps_in_attempt = 0
 
-        def step(_: object = None) -> None:
-            """One optimizer iteration done: the safe point where ``progress`` may stop the fit."""
-            nonlocal steps_in_attempt
-            steps_in_attempt += 1
+        def report_progress() -> None:
+            """A safe point: ``progress`` may stop the fit here."""
             if progress is not None:
                 progress((attempt + min(steps_in_attempt, budget) / budget) / (restarts + 1),
                          f"attempt {attempt + 1} of {restarts + 1}, optimizer iteration {steps_in_attempt}")
 
+        def step(_: object = None) -> None:
+            """One optimizer iteration done (also L-BFGS-B's callback)."""
+            nonlocal steps_in_attempt
+            steps_in_attempt += 1
+            report_progress()
+
         for attempt in range(restarts + 1):
-            steps_in_attempt = -1
-            step()  # the attempt's start
+            steps_in_attempt = 0
+            report_progress()  # the attempt's start
             logits, means, cholesky = gating
             if attempt:
                 amount = h["jitter"] * (1.0 + attempt / 5.0)
