@@ -505,21 +505,15 @@ def reproductions(model: Any, demos: Sequence[Trajectory]) -> list[np.ndarray]:
     return [model.generate(d.start, d.goal, num_samples=d.num_samples).positions for d in demos]
 
 
-def training_rmse(model: Any, demos: Sequence[Trajectory]) -> float:
-    """Median RMSE between training demonstrations and the model's generation for their ends,
-    over at most :data:`MAX_RMSE_DEMOS` of them (:func:`rmse_sample`), so that the cost of a
-    learn stays linear in the number of demonstrations."""
-    sample = rmse_sample(demos)
-    return _median_rmse(reproductions(model, sample), sample)
-
-
 def _median_rmse(generated: Sequence[np.ndarray], demos: Sequence[Trajectory]) -> float:
     return float(np.median([rmse(r, d.positions) for r, d in zip(generated, demos)]))
 
 
 def checked_fit_error(model: Any, demos: Sequence[Trajectory], encoder: str, num_kernels: int,
                       units: str) -> tuple[float, Envelope]:
-    """Training RMSE and envelope of a fit, or a :class:`RequestError` naming K when the fit diverged."""
+    """Training RMSE (median over at most :data:`MAX_RMSE_DEMOS` demonstrations, :func:`rmse_sample`,
+    so a learn's cost stays linear in their number) and envelope of a fit, or a
+    :class:`RequestError` naming K when the fit diverged."""
     envelope = Envelope.of(d.positions for d in demos)
     sample = rmse_sample(demos)
     generated = reproductions(model, sample)
