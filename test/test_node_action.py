@@ -10,14 +10,13 @@ import time
 
 import pytest
 
-from test_node import SAMPLE_BAG, TIMEOUT, Harness, learn_request, wait_for  # skips without ROS
+from test_node import SAMPLE_BAG, TIMEOUT, Harness, generalize_request, learn_request, wait_for  # skips without ROS
 
 from action_msgs.msg import GoalStatus  # noqa: E402
 from rclpy.action import ActionClient  # noqa: E402
 
 from motion_primitives_ros.action import Learn as LearnAction  # noqa: E402
 from motion_primitives_ros.srv import Generalize, Learn, ListModels  # noqa: E402
-from test_node import generalize_request  # noqa: E402
 
 
 class ActionHarness(Harness):
