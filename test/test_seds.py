@@ -170,49 +170,92 @@ def _reproduction_case(kernels: int, dim: int, seed: int):
     return vector, layout, ReproductionTargets.of(offsets, 0.01, 0.05)
 
 
+#: Every kernel numba compiles: (the name the code calls, its numpy reference, its scalar loops).
+KERNELS = [(name, getattr(seds, numpy_name), getattr(seds, loops_name)) for name, numpy_name, loops_name in (
+    ("euler_forward", "euler_forward_numpy", "_euler_forward_loops"),
+    ("adjoint", "adjoint_numpy", "_adjoint_loops"),
+    ("unpack_into", "unpack_numpy", "_unpack_loops"),
+    ("field_sums", "field_sums_numpy", "_field_sums_loops"),
+    ("pack_gradient_into", "pack_gradient_numpy", "_pack_gradient_loops"),
+    ("dynamics_objective", "dynamics_objective_numpy", "_dynamics_objective_loops"),
+    ("field_point", "field_point_numpy", "_field_point_loops"),
+)]
+
+
+def _use(patch, kind: int) -> None:
+    """Every kernel as numpy (kind 1) or as plain-Python loops (kind 2)."""
+    for kernel in KERNELS:
+        patch.setattr(seds, kernel[0], kernel[kind])
+
+
+def _kernel_outputs(kernels: int, dim: int, substeps, seed: int) -> list[np.ndarray]:
+    """What every kernel feeds: P and J with their gradients, a dynamics step, f and ∂f/∂x."""
+    vector, layout, data = _reproduction_case(kernels, dim, seed)
+    demos = human_like_set(2, seed=seed, dim=max(dim, 3))
+    x = np.vstack([(d.positions - d.goal)[:, :dim] / 0.1 for d in demos])
+    v = np.vstack([np.gradient(d.positions, d.t, axis=0)[:, :dim] / 0.1 for d in demos])
+    h = seds._gating(*layout.unpack(vector)[:3], x)[0]
+    rng = np.random.default_rng(seed)
+    dynamics = SEDSDynamics(np.full(kernels, 1.0 / kernels), 0.1 * rng.standard_normal((kernels, dim)),
+                            np.tile(0.05 * np.eye(dim), (kernels, 1, 1)), stable_matrices(
+                                rng.standard_normal((kernels, dim, dim)), np.zeros((kernels, dim, dim)), 0.05))
+    point = 0.1 * rng.standard_normal(dim)
+    return [*reproduction_objective(vector, layout, data, 0.05, substeps), *mse_objective(vector, layout, x, v, 0.05),
+            fit_dynamics(h, x, v, 0.05, max_iterations=20)[0], dynamics.velocities(point[None])[0],
+            dynamics._rhs(0.0, point), dynamics.jacobian(0.0, point)]
+
+
+def _assert_same(outputs, reference) -> None:
+    for value, expected in zip(outputs, reference, strict=True):
+        expected = np.asarray(expected)
+        assert np.all(np.abs(expected) < 1e9)
+        np.testing.assert_allclose(value, expected, rtol=1e-9, atol=1e-12 * np.abs(expected).max())
+
+
 @pytest.mark.parametrize("kernels, dim, substeps", [(3, 3, None), (3, 3, 1), (2, 1, 3)])
 def test_the_loop_kernels_compute_what_the_numpy_steps_compute(monkeypatch, kernels, dim, substeps):
     """The scalar loops numba compiles, run as plain Python, against the numpy reference."""
-    vector, layout, data = _reproduction_case(kernels, dim, seed=5)
-    monkeypatch.setattr(seds, "euler_forward", seds.euler_forward_numpy)
-    monkeypatch.setattr(seds, "adjoint", seds.adjoint_numpy)
-    reference = reproduction_objective(vector, layout, data, 0.05, substeps)
-    monkeypatch.setattr(seds, "euler_forward", seds._euler_forward_loops)
-    monkeypatch.setattr(seds, "adjoint", seds._adjoint_loops)
-    loops = reproduction_objective(vector, layout, data, 0.05, substeps)
-    assert 0 < reference[0] < 1e9
-    assert loops[0] == pytest.approx(reference[0], rel=1e-12)
-    np.testing.assert_allclose(loops[1], reference[1], rtol=1e-9, atol=1e-12 * np.abs(reference[1]).max())
+    with monkeypatch.context() as patch:
+        _use(patch, 1)
+        reference = _kernel_outputs(kernels, dim, substeps, seed=5)
+    with monkeypatch.context() as patch:
+        _use(patch, 2)
+        _assert_same(_kernel_outputs(kernels, dim, substeps, seed=5), reference)
 
 
 def test_the_compiled_kernels_compute_what_the_numpy_steps_compute(monkeypatch):
-    pytest.importorskip("numba", reason="the compiled reproduction objective needs numba (the 'fast' extra)")
-    assert seds.euler_forward is not seds.euler_forward_numpy and seds.adjoint is not seds.adjoint_numpy
+    pytest.importorskip("numba", reason="the compiled kernels need numba (the 'fast' extra)")
+    assert all(getattr(seds, name) not in (numpy_version, loops) for name, numpy_version, loops in KERNELS)
     for kernels, dim, substeps in ((3, 3, None), (5, 3, 2), (2, 6, 1)):
-        vector, layout, data = _reproduction_case(kernels, dim, seed=kernels)
-        compiled = reproduction_objective(vector, layout, data, 0.05, substeps)
+        compiled = _kernel_outputs(kernels, dim, substeps, seed=kernels)
         with monkeypatch.context() as patch:
-            patch.setattr(seds, "euler_forward", seds.euler_forward_numpy)
-            patch.setattr(seds, "adjoint", seds.adjoint_numpy)
-            reference = reproduction_objective(vector, layout, data, 0.05, substeps)
-        assert compiled[0] == pytest.approx(reference[0], rel=1e-12)
-        np.testing.assert_allclose(compiled[1], reference[1], rtol=1e-9, atol=1e-12 * np.abs(reference[1]).max())
+            _use(patch, 1)
+            _assert_same(compiled, _kernel_outputs(kernels, dim, substeps, seed=kernels))
 
 
-def test_a_step_to_uninvertible_covariance_factors_is_a_diverged_objective(monkeypatch):
+@pytest.mark.parametrize("kind", [0, 1])
+def test_a_step_to_uninvertible_covariance_factors_is_a_diverged_objective(monkeypatch, kind):
     """L-BFGS-B's line search tried an L off-diagonal of 2e16 on a p01 reconstruction at K = 7,
-    where inverting L raised: the objectives then tell it to step back instead."""
+    where inverting L raised (numpy) or overflows (either kernel set, at 1e200): the objectives
+    then tell it to step back instead."""
     vector, layout, data = _reproduction_case(3, 3, seed=1)
     demo = human_like_set(1, seed=7)[0]
     x, v = (demo.positions - demo.goal) / 0.1, np.gradient(demo.positions, demo.t, axis=0) / 0.1
+    if kind:
+        _use(monkeypatch, 1)
+    huge = vector.copy()
+    huge.reshape(3, -1)[0, [5, 8]] = 1e200  # L_10 and L_21 of the first component: L⁻¹_20 overflows
+    cases = [huge]
+    if kind:
+        def singular(matrix):
+            raise np.linalg.LinAlgError("Singular matrix")
 
-    def singular(matrix):
-        raise np.linalg.LinAlgError("Singular matrix")
-
-    monkeypatch.setattr(seds.np.linalg, "inv", singular)
-    for value, gradient in (mse_objective(vector, layout, x, v, 0.05),
-                            reproduction_objective(vector, layout, data, 0.05)):
-        assert value == seds.DIVERGED_OBJECTIVE and gradient.shape == vector.shape and not gradient.any()
+        monkeypatch.setattr(seds.np.linalg, "inv", singular)
+        cases.append(vector)
+    for case in cases:
+        for value, gradient in (mse_objective(case, layout, x, v, 0.05),
+                                reproduction_objective(case, layout, data, 0.05)):
+            assert value == seds.DIVERGED_OBJECTIVE and gradient.shape == vector.shape and not gradient.any()
 
 
 def test_dynamics_step_beats_every_other_stable_choice_for_its_gating():

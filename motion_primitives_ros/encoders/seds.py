@@ -102,6 +102,7 @@ B_k with D(D + 1)/2 and S_k with D(D − 1)/2 entries).
 from __future__ import annotations
 
 import threading
+import warnings
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any, Callable, ClassVar, Mapping, NamedTuple, Sequence
@@ -292,47 +293,245 @@ def _gating(logits: np.ndarray, means: np.ndarray, cholesky: np.ndarray, positio
     return weights / weights.sum(axis=0, keepdims=True), whitened, inverse
 
 
-class _FieldEvaluation(NamedTuple):
-    """What the gradient of f needs from one evaluation at positions (N, D)."""
+class _Unpacked(NamedTuple):
+    """A parameter vector's model in normalized units, as the objectives use it."""
 
-    positions: np.ndarray
+    means: np.ndarray  # μ_k (K, D)
     cholesky: np.ndarray  # L_k (K, D, D)
     lower: np.ndarray  # B_k (K, D, D)
-    h: np.ndarray  # responsibilities (K, N)
-    z: np.ndarray  # whitened offsets (K, N, D)
+    matrices: np.ndarray  # A_k (K, D, D)
     inverse: np.ndarray  # L_k⁻¹ (K, D, D)
-    predictions: np.ndarray  # A_k x_n (K, N, D)
-    field: np.ndarray  # f(x_n) (N, D)
+    log_weights: np.ndarray  # a_k − log det L_k (K,)
+
+    @classmethod
+    def of(cls, vector: np.ndarray, layout: ParameterLayout, margin: float) -> "_Unpacked":
+        """The arrays of ``vector`` (by :data:`unpack_into`)."""
+        kernels, dim = layout.num_kernels, layout.dim
+        model = cls(np.empty((kernels, dim)), *(np.empty((kernels, dim, dim)) for _ in range(4)), np.empty(kernels))
+        unpack_into(vector, margin, *model)
+        return model
 
 
-def _field_forward(vector: np.ndarray, layout: ParameterLayout, positions: np.ndarray, margin: float,
-                   matrices: np.ndarray | None = None) -> tuple[np.ndarray, _FieldEvaluation]:
-    """f at positions (N, D), and what :func:`_field_pullback` needs of its evaluation."""
-    logits, means, cholesky, lower, skew = layout.unpack(vector)
-    h, z, inverse = _gating(logits, means, cholesky, positions)
-    if matrices is None:
-        matrices = stable_matrices(lower, skew, margin)
+def unpack_numpy(vector: np.ndarray, margin: float, means: np.ndarray, cholesky: np.ndarray, lower: np.ndarray,
+                 matrices: np.ndarray, inverse: np.ndarray, log_weights: np.ndarray) -> None:
+    """Fills the arrays of :class:`_Unpacked` from ``vector`` (:class:`ParameterLayout`),
+    with A_k by :func:`stable_matrices` and L_k⁻¹ by ``np.linalg.inv`` (which raises
+    ``LinAlgError`` where L_k cannot be inverted)."""
+    kernels, dim = means.shape
+    logits, means[:], cholesky[:], lower[:], skew = ParameterLayout(kernels, dim).unpack(vector)
+    matrices[:] = stable_matrices(lower, skew, margin)
+    inverse[:] = np.linalg.inv(cholesky)
+    log_weights[:] = logits - np.sum(np.log(np.diagonal(cholesky, axis1=1, axis2=2)), axis=1)
+
+
+def _unpack_loops(vector, margin, means, cholesky, lower, matrices, inverse, log_weights):  # pragma: no cover
+    """:func:`unpack_numpy` as scalar loops (for numba), L_k⁻¹ by forward substitution
+    (its diagonal exp(ρ) is never 0; entries too large give inf, which the objectives catch)."""
+    kernels, dim = means.shape
+    row = vector.size // kernels
+    count = dim * (dim + 1) // 2
+    skew = np.zeros((dim, dim))
+    for k in range(kernels):
+        base = k * row
+        for i in range(dim):
+            means[k, i] = vector[base + 1 + i]
+        index = base + 1 + dim
+        log_det = 0.0
+        for i in range(dim):
+            for j in range(dim):
+                cholesky[k, i, j] = 0.0
+                lower[k, i, j] = 0.0
+            for j in range(i + 1):
+                entry = vector[index]
+                if i == j:
+                    log_det += entry
+                    entry = np.exp(entry)
+                cholesky[k, i, j] = entry
+                lower[k, i, j] = vector[index + count]
+                index += 1
+        index += count
+        for i in range(1, dim):
+            for j in range(i):
+                skew[i, j] = vector[index]
+                index += 1
+        log_weights[k] = vector[base] - log_det
+        for i in range(dim):
+            for j in range(dim):
+                total = margin if i == j else 0.0
+                for m in range(min(i, j) + 1):
+                    total += lower[k, i, m] * lower[k, j, m]
+                matrices[k, i, j] = -total + (skew[i, j] if i > j else 0.0) - (skew[j, i] if j > i else 0.0)
+        for j in range(dim):
+            for i in range(dim):
+                if i < j:
+                    inverse[k, i, j] = 0.0
+                    continue
+                total = 1.0 if i == j else 0.0
+                for m in range(j, i):
+                    total -= cholesky[k, i, m] * inverse[k, m, j]
+                inverse[k, i, j] = total / cholesky[k, i, i]
+
+
+def field_sums_numpy(positions: np.ndarray, velocities: np.ndarray, cotangents: np.ndarray, scale: float,
+                     log_weights: np.ndarray, means: np.ndarray, inverse: np.ndarray, matrices: np.ndarray,
+                     sum_matrices: np.ndarray, sum_logits: np.ndarray, sum_offsets: np.ndarray,
+                     sum_spread: np.ndarray) -> float:
+    """One pass of f over positions (N, D) and the sums its gradient needs, accumulated into
+    the ``sum_*`` arrays: with c_n the cotangent, g_kn = h_kn (y_kn − f_n)·c_n,
+    Σ_n h_kn c_n x_nᵀ (K, D, D), Σ_n g_kn (K,), Σ_n g_kn z_kn (K, D), Σ_n g_kn z_kn z_knᵀ
+    (K, D, D). With ``velocities`` (N, D), c_n = scale (f_n − ẋ_n) and the return is
+    J = ½ scale Σ_n |f_n − ẋ_n|²; else c_n = ``cotangents`` (N, D) and the return is 0."""
+    whitened = (positions[None] - means[:, None]) @ np.swapaxes(inverse, 1, 2)  # z_kn (K, N, D)
+    log_h = log_weights[:, None] - 0.5 * np.add.reduce(whitened**2, axis=-1)
+    log_h -= np.maximum.reduce(log_h, axis=0, keepdims=True)
+    h = np.exp(log_h)
+    h /= np.add.reduce(h, axis=0, keepdims=True)  # (K, N)
     predictions = positions @ np.swapaxes(matrices, 1, 2)  # y_kn = A_k x_n (K, N, D)
     field = np.matmul(h.T[:, None, :], predictions.transpose(1, 0, 2))[:, 0]  # Σ_k h_kn y_kn
-    return field, _FieldEvaluation(positions, cholesky, lower, h, z, inverse, predictions, field)
+    value = 0.0
+    if velocities.shape[0] == positions.shape[0]:
+        residual = field - velocities
+        value = 0.5 * scale * float(np.sum(residual**2))
+        cotangents = scale * residual
+    g = h * np.add.reduce((predictions - field) * cotangents, axis=-1)
+    sum_logits += g.sum(axis=1)
+    sum_matrices += np.swapaxes(h[:, :, None] * cotangents, 1, 2) @ positions
+    weighted = g[:, :, None] * whitened
+    sum_offsets += weighted.sum(axis=1)
+    sum_spread += np.swapaxes(weighted, 1, 2) @ whitened
+    return value
 
 
-def _field_pullback(layout: ParameterLayout, evaluation: _FieldEvaluation, cotangent: np.ndarray) -> np.ndarray:
-    """∂/∂vector of Σ_n cotangent_n · f(x_n) at a :func:`_field_forward` evaluation (module doc,
-    with the cotangent in place of c r_n)."""
-    positions, cholesky, lower, h, z, inverse, predictions, field = evaluation
-    g = h * np.add.reduce((predictions - field) * cotangent, axis=-1)
-    g_sum = g.sum(axis=1)
-    grad_matrices = np.swapaxes(h[:, :, None] * cotangent, 1, 2) @ positions  # Σ_n h_kn c_n x_nᵀ
-    weighted = g[:, :, None] * z
-    grad_means = np.matmul(weighted.sum(axis=1)[:, None, :], inverse)[:, 0]  # L_k⁻ᵀ Σ_n g_kn z_kn
-    spread = np.swapaxes(weighted, 1, 2) @ z - g_sum[:, None, None] * np.eye(layout.dim)
-    grad_cholesky = np.swapaxes(inverse, 1, 2) @ spread
-    diagonal = np.arange(layout.dim)
+def _field_sums_loops(positions, velocities, cotangents, scale, log_weights, means, inverse, matrices,
+                      sum_matrices, sum_logits, sum_offsets, sum_spread):  # pragma: no cover
+    """:func:`field_sums_numpy` as one sweep of scalar loops over the samples (for numba: no
+    (K, N, D) temporaries)."""
+    count, dim = positions.shape
+    kernels = means.shape[0]
+    residual = velocities.shape[0] == count
+    z = np.empty((kernels, dim))
+    y = np.empty((kernels, dim))
+    h = np.empty(kernels)
+    f = np.empty(dim)
+    c = np.empty(dim)
+    value = 0.0
+    for n in range(count):
+        largest = -np.inf
+        for k in range(kernels):
+            square = 0.0
+            for i in range(dim):
+                offset = 0.0
+                product = 0.0
+                for j in range(dim):
+                    offset += inverse[k, i, j] * (positions[n, j] - means[k, j])
+                    product += matrices[k, i, j] * positions[n, j]
+                z[k, i] = offset
+                y[k, i] = product
+                square += offset * offset
+            h[k] = log_weights[k] - 0.5 * square
+            largest = max(largest, h[k])
+        norm = 0.0
+        for k in range(kernels):
+            h[k] = np.exp(h[k] - largest)
+            norm += h[k]
+        for k in range(kernels):
+            h[k] /= norm
+        for i in range(dim):
+            total = 0.0
+            for k in range(kernels):
+                total += h[k] * y[k, i]
+            f[i] = total
+        for i in range(dim):
+            if residual:
+                difference = f[i] - velocities[n, i]
+                value += difference * difference
+                c[i] = scale * difference
+            else:
+                c[i] = cotangents[n, i]
+        for k in range(kernels):
+            g = 0.0
+            for i in range(dim):
+                g += (y[k, i] - f[i]) * c[i]
+            g *= h[k]
+            sum_logits[k] += g
+            for i in range(dim):
+                hc = h[k] * c[i]
+                gz = g * z[k, i]
+                sum_offsets[k, i] += gz
+                for j in range(dim):
+                    sum_matrices[k, i, j] += hc * positions[n, j]
+                    sum_spread[k, i, j] += gz * z[k, j]
+    return 0.5 * scale * value
+
+
+def pack_gradient_numpy(cholesky: np.ndarray, lower: np.ndarray, inverse: np.ndarray, sum_matrices: np.ndarray,
+                        sum_logits: np.ndarray, sum_offsets: np.ndarray, sum_spread: np.ndarray,
+                        gradient: np.ndarray) -> None:
+    """∂/∂vector (module doc) from the sums of :data:`field_sums`, into ``gradient``:
+    ∂/∂a_k = Σ g_kn, ∂/∂μ_k = L_k⁻ᵀ Σ g_kn z_kn, ∂/∂L_k = L_k⁻ᵀ (Σ g_kn z_kn z_knᵀ − Σ g_kn I)
+    (× L_ii for ρ_i), ∂/∂B_k = −(G_k + G_kᵀ) B_k, ∂/∂S_k = G_k − G_kᵀ (G_k = Σ h_kn c_n x_nᵀ)."""
+    kernels, dim, _ = cholesky.shape
+    grad_means = np.matmul(sum_offsets[:, None, :], inverse)[:, 0]
+    grad_cholesky = np.swapaxes(inverse, 1, 2) @ (sum_spread - sum_logits[:, None, None] * np.eye(dim))
+    diagonal = np.arange(dim)
     grad_cholesky[:, diagonal, diagonal] *= cholesky[:, diagonal, diagonal]
-    grad_lower = -(grad_matrices + np.swapaxes(grad_matrices, 1, 2)) @ lower
-    grad_skew = grad_matrices - np.swapaxes(grad_matrices, 1, 2)
-    return layout.pack_gradient(g_sum, grad_means, grad_cholesky, grad_lower, grad_skew)
+    grad_lower = -(sum_matrices + np.swapaxes(sum_matrices, 1, 2)) @ lower
+    grad_skew = sum_matrices - np.swapaxes(sum_matrices, 1, 2)
+    gradient[:] = ParameterLayout(kernels, dim).pack_gradient(sum_logits, grad_means, grad_cholesky, grad_lower,
+                                                              grad_skew)
+
+
+def _pack_gradient_loops(cholesky, lower, inverse, sum_matrices, sum_logits, sum_offsets, sum_spread,
+                         gradient):  # pragma: no cover
+    """:func:`pack_gradient_numpy` as scalar loops (for numba)."""
+    kernels, dim, _ = cholesky.shape
+    row = gradient.size // kernels
+    count = dim * (dim + 1) // 2
+    for k in range(kernels):
+        base = k * row
+        gradient[base] = sum_logits[k]
+        for j in range(dim):
+            total = 0.0
+            for i in range(dim):
+                total += sum_offsets[k, i] * inverse[k, i, j]
+            gradient[base + 1 + j] = total
+        index = base + 1 + dim
+        for i in range(dim):
+            for j in range(i + 1):
+                total = 0.0
+                for m in range(dim):
+                    total += inverse[k, m, i] * (sum_spread[k, m, j] - (sum_logits[k] if m == j else 0.0))
+                if i == j:
+                    total *= cholesky[k, i, i]
+                gradient[index] = total
+                total = 0.0
+                for m in range(dim):
+                    total -= (sum_matrices[k, i, m] + sum_matrices[k, m, i]) * lower[k, m, j]
+                gradient[index + count] = total
+                index += 1
+        index += count
+        for i in range(1, dim):
+            for j in range(i):
+                gradient[index] = sum_matrices[k, i, j] - sum_matrices[k, j, i]
+                index += 1
+
+
+def _field_gradient(layout: ParameterLayout, model: _Unpacked, positions: np.ndarray, velocities: np.ndarray,
+                    cotangents: np.ndarray, scale: float) -> tuple[float, np.ndarray]:
+    """:data:`field_sums` at ``model`` and the gradient from them: (its value, ∂/∂vector)."""
+    kernels, dim = layout.num_kernels, layout.dim
+    sum_matrices, sum_spread = np.zeros((kernels, dim, dim)), np.zeros((kernels, dim, dim))
+    sum_logits, sum_offsets = np.zeros(kernels), np.zeros((kernels, dim))
+    value = field_sums(positions, velocities, cotangents, scale, model.log_weights, model.means, model.inverse,
+                       model.matrices, sum_matrices, sum_logits, sum_offsets, sum_spread)
+    gradient = np.empty(kernels * layout.row_size)
+    pack_gradient_into(model.cholesky, model.lower, model.inverse, sum_matrices, sum_logits, sum_offsets,
+                       sum_spread, gradient)
+    return float(value), gradient
+
+
+#: ``velocities`` / ``cotangents`` of :data:`field_sums` when not given.
+_NONE = np.empty((0, 0))
 
 
 def mse_objective(vector: np.ndarray, layout: ParameterLayout, positions: np.ndarray,
@@ -340,13 +539,15 @@ def mse_objective(vector: np.ndarray, layout: ParameterLayout, positions: np.nda
     """J and ∂J/∂vector (module doc) for positions and velocities (N, D): one evaluation of f
     serves both. A step of the optimizer to covariance factors too large to invert (L-BFGS-B's
     line search can try entries of 1e16) gets ``DIVERGED_OBJECTIVE``, so that it steps back."""
-    scale = 1.0 / np.sum(velocities**2)
     try:
-        field, evaluation = _field_forward(vector, layout, positions, margin)
+        model = _Unpacked.of(vector, layout, margin)
     except np.linalg.LinAlgError:
         return DIVERGED_OBJECTIVE, np.zeros_like(vector)
-    residual = field - velocities
-    return 0.5 * scale * float(np.sum(residual**2)), _field_pullback(layout, evaluation, scale * residual)
+    with np.errstate(over="ignore", invalid="ignore"):
+        value, gradient = _field_gradient(layout, model, positions, velocities, _NONE, 1.0 / np.sum(velocities**2))
+    if not (np.isfinite(value) and np.isfinite(gradient).all()):
+        return DIVERGED_OBJECTIVE, np.zeros_like(vector)
+    return value, gradient
 
 
 @dataclass(frozen=True)
@@ -517,6 +718,11 @@ def _compiled(function: Callable[..., None]) -> Callable[..., None] | None:
 #: is installed (the ``fast`` extra), else the numpy versions; both compute the same values.
 euler_forward = _compiled(_euler_forward_loops) or euler_forward_numpy
 adjoint = _compiled(_adjoint_loops) or adjoint_numpy
+#: A parameter vector's arrays, f's gradient sums over many samples (J over every
+#: demonstration, P's pullback) and the gradient from them: compiled likewise.
+unpack_into = _compiled(_unpack_loops) or unpack_numpy
+field_sums = _compiled(_field_sums_loops) or field_sums_numpy
+pack_gradient_into = _compiled(_pack_gradient_loops) or pack_gradient_numpy
 
 
 def reproduction_objective(vector: np.ndarray, layout: ParameterLayout, data: ReproductionTargets,
@@ -527,13 +733,11 @@ def reproduction_objective(vector: np.ndarray, layout: ParameterLayout, data: Re
     every target demonstration from its start at once; the gradient by the discrete adjoint
     λ_s = ∂P/∂x_s + (I + δ ∂f/∂x_s)ᵀ λ_(s+1), ∂P/∂θ = δ Σ_s λ_(s+1)ᵀ ∂f(x_s)/∂θ (one
     batched vector–Jacobian product)."""
-    logits, means, cholesky, lower, skew = layout.unpack(vector)
-    matrices = stable_matrices(lower, skew, margin)
     try:
-        inverse = np.linalg.inv(cholesky)
+        model = _Unpacked.of(vector, layout, margin)
     except np.linalg.LinAlgError:  # as in mse_objective
         return DIVERGED_OBJECTIVE, np.zeros_like(vector)
-    log_weights = logits - np.sum(np.log(np.diagonal(cholesky, axis1=1, axis2=2)), axis=1)
+    means, matrices, inverse, log_weights = model.means, model.matrices, model.inverse, model.log_weights
     substeps = data.substeps if substeps is None else substeps
     step = data.dt / substeps
     count, length, dim = data.targets.shape
@@ -565,11 +769,96 @@ def reproduction_objective(vector: np.ndarray, layout: ParameterLayout, data: Re
         cotangents = np.empty((steps, count, dim))
         adjoint(products, responsibilities, increments, step * matrices, inverse,
                 scale * error[1:], substeps, step, cotangents)
-        evaluation = _field_forward(vector, layout, states[:-1].reshape(-1, dim), margin, matrices)[1]
-        gradient = _field_pullback(layout, evaluation, cotangents.reshape(-1, dim))
+        gradient = _field_gradient(layout, model, states[:-1].reshape(-1, dim), _NONE,
+                                   cotangents.reshape(-1, dim), 1.0)[1]
     if not np.isfinite(gradient).all():
         return DIVERGED_OBJECTIVE, np.zeros_like(vector)
     return value, gradient
+
+
+def _dynamics_factors(vector: np.ndarray, kernels: int, dim: int) -> tuple[np.ndarray, np.ndarray]:
+    """(B, S) (K, D, D) of the dynamics step's vector: per component B_k's lower part, then
+    S_k's strict lower part."""
+    layout = ParameterLayout(kernels, dim)
+    (li, lj), (si, sj) = layout.lower, layout.strict
+    rows = vector.reshape(kernels, -1)
+    lower, skew = np.zeros((kernels, dim, dim)), np.zeros((kernels, dim, dim))
+    lower[:, li, lj] = rows[:, : li.size]
+    skew[:, si, sj] = rows[:, li.size :]
+    return lower, skew
+
+
+def dynamics_objective_numpy(vector: np.ndarray, gram: np.ndarray, cross: np.ndarray, margin: float,
+                             gradient: np.ndarray) -> float:
+    """The dynamics step's ½ tr(Wᵀ G W) − tr(Cᵀ W) at ``vector`` (:func:`_dynamics_factors`),
+    its gradient into ``gradient``."""
+    dim = cross.shape[1]
+    kernels = cross.shape[0] // dim
+    layout = ParameterLayout(kernels, dim)
+    (li, lj), (si, sj) = layout.lower, layout.strict
+    lower, skew = _dynamics_factors(vector, kernels, dim)
+    weights = np.swapaxes(stable_matrices(lower, skew, margin), 1, 2).reshape(kernels * dim, dim)
+    product = gram @ weights
+    grad = np.swapaxes((product - cross).reshape(kernels, dim, dim), 1, 2)
+    grad_lower = -(grad + np.swapaxes(grad, 1, 2)) @ lower
+    grad_skew = grad - np.swapaxes(grad, 1, 2)
+    gradient[:] = np.concatenate([grad_lower[:, li, lj], grad_skew[:, si, sj]], axis=1).ravel()
+    return 0.5 * float(np.sum(weights * product)) - float(np.sum(cross * weights))
+
+
+def _dynamics_objective_loops(vector, gram, cross, margin, gradient):  # pragma: no cover
+    """:func:`dynamics_objective_numpy` as scalar loops (for numba)."""
+    size, dim = cross.shape
+    kernels = size // dim
+    count = dim * (dim + 1) // 2
+    row = vector.size // kernels
+    lower = np.zeros((kernels, dim, dim))
+    skew = np.zeros((kernels, dim, dim))
+    weights = np.empty((size, dim))  # W = [A_1ᵀ; …; A_Kᵀ]
+    for k in range(kernels):
+        index = k * row
+        for i in range(dim):
+            for j in range(i + 1):
+                lower[k, i, j] = vector[index]
+                index += 1
+        for i in range(1, dim):
+            for j in range(i):
+                skew[k, i, j] = vector[index]
+                index += 1
+        for i in range(dim):
+            for j in range(dim):
+                total = margin if i == j else 0.0
+                for m in range(min(i, j) + 1):
+                    total += lower[k, i, m] * lower[k, j, m]
+                weights[k * dim + j, i] = -total + skew[k, i, j] - skew[k, j, i]
+    value = 0.0
+    residual = np.empty((size, dim))  # G W − C
+    for r in range(size):
+        for c in range(dim):
+            total = 0.0
+            for m in range(size):
+                total += gram[r, m] * weights[m, c]
+            value += weights[r, c] * (0.5 * total - cross[r, c])
+            residual[r, c] = total - cross[r, c]
+    for k in range(kernels):
+        index = k * row
+        # ∂/∂A_k[i, j] = residual[k D + j, i]
+        for i in range(dim):
+            for j in range(i + 1):
+                total = 0.0
+                for m in range(dim):
+                    total -= (residual[k * dim + m, i] + residual[k * dim + i, m]) * lower[k, m, j]
+                gradient[index] = total
+                index += 1
+        for i in range(1, dim):
+            for j in range(i):
+                gradient[index] = residual[k * dim + j, i] - residual[k * dim + i, j]
+                index += 1
+    return value
+
+
+#: The dynamics step's objective (300 L-BFGS-B iterations a fit): compiled likewise.
+dynamics_objective = _compiled(_dynamics_objective_loops) or dynamics_objective_numpy
 
 
 def fit_dynamics(h: np.ndarray, positions: np.ndarray, velocities: np.ndarray, margin: float,
@@ -590,34 +879,92 @@ def fit_dynamics(h: np.ndarray, positions: np.ndarray, velocities: np.ndarray, m
     layout = ParameterLayout(kernels, dim)
     (li, lj), (si, sj) = layout.lower, layout.strict
 
-    def unpack(vector: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        rows = vector.reshape(kernels, -1)
-        lower, skew = np.zeros((kernels, dim, dim)), np.zeros((kernels, dim, dim))
-        lower[:, li, lj] = rows[:, : li.size]
-        skew[:, si, sj] = rows[:, li.size :]
-        return lower, skew
-
     def objective(vector: np.ndarray) -> tuple[float, np.ndarray]:
-        lower, skew = unpack(vector)
-        weights = np.swapaxes(stable_matrices(lower, skew, margin), 1, 2).reshape(kernels * dim, dim)
-        product = gram @ weights
-        value = 0.5 * float(np.sum(weights * product)) - float(np.sum(cross * weights))
-        grad = np.swapaxes((product - cross).reshape(kernels, dim, dim), 1, 2)
-        grad_lower = -(grad + np.swapaxes(grad, 1, 2)) @ lower
-        grad_skew = grad - np.swapaxes(grad, 1, 2)
-        return value, np.concatenate([grad_lower[:, li, lj], grad_skew[:, si, sj]], axis=1).ravel()
+        gradient = np.empty_like(vector)
+        return dynamics_objective(vector, gram, cross, margin, gradient), gradient
 
     lower, skew = stable_factors(np.swapaxes(unconstrained.reshape(kernels, dim, dim), 1, 2), margin)
     start = np.concatenate([lower[:, li, lj], skew[:, si, sj]], axis=1).ravel()
     result = optimize.minimize(objective, start, jac=True, method="L-BFGS-B",
                                options={"maxiter": max_iterations, "ftol": DYNAMICS_FTOL, "gtol": 1e-8})
-    lower, skew = unpack(result.x)
-    return stable_matrices(lower, skew, margin), int(result.nit)
+    return stable_matrices(*_dynamics_factors(result.x, kernels, dim), margin), int(result.nit)
 
 
 # ---------------------------------------------------------------------- the vector field
-class _BudgetExceeded(Exception):
-    """Raised inside solve_ivp's right-hand side to stop a runaway integration."""
+def field_terms(positions: np.ndarray, inverse: np.ndarray, offsets: np.ndarray, matrices: np.ndarray,
+                log_weights: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """At positions (M, D): h (M, K), z_mk = L_k⁻¹ x_m − ``offsets``_k (M, K, D) and A_k x_m (M, K, D)."""
+    whitened = np.einsum("kde,me->mkd", inverse, positions) - offsets
+    log_h = log_weights - 0.5 * np.sum(whitened * whitened, axis=-1)
+    h = np.exp(log_h - log_h.max(axis=1, keepdims=True))
+    return h / h.sum(axis=1, keepdims=True), whitened, np.einsum("kde,me->mkd", matrices, positions)
+
+
+def field_point_numpy(x: np.ndarray, inverse: np.ndarray, offsets: np.ndarray, matrices: np.ndarray,
+                      log_weights: np.ndarray, velocity: np.ndarray, jacobian: np.ndarray) -> None:
+    """f(x) at one point x (D,) into ``velocity``, and ∂f/∂x = Σ_k h_k A_k + Σ_k (A_k x) ∇h_kᵀ
+    into ``jacobian`` when it is (D, D) (module doc)."""
+    h, whitened, outputs = (term[0] for term in field_terms(x[None], inverse, offsets, matrices, log_weights))
+    velocity[:] = h @ outputs
+    if jacobian.shape[0] == x.size:
+        slopes = -np.einsum("kd,kde->ke", whitened, inverse)  # ∇ log N_k = −L_k⁻ᵀ z_k
+        gradients = h[:, None] * (slopes - h @ slopes)  # ∇h_k
+        jacobian[:] = np.einsum("k,kde->de", h, matrices) + outputs.T @ gradients
+
+
+def _field_point_loops(x, inverse, offsets, matrices, log_weights, velocity, jacobian):  # pragma: no cover
+    """:func:`field_point_numpy` as scalar loops (for numba: the integrators call it a few
+    hundred times per integration, one point at a time)."""
+    kernels, dim = offsets.shape
+    z = np.empty((kernels, dim))
+    y = np.empty((kernels, dim))
+    h = np.empty(kernels)
+    largest = -np.inf
+    for k in range(kernels):
+        square = 0.0
+        for i in range(dim):
+            offset = -offsets[k, i]
+            product = 0.0
+            for j in range(dim):
+                offset += inverse[k, i, j] * x[j]
+                product += matrices[k, i, j] * x[j]
+            z[k, i] = offset
+            y[k, i] = product
+            square += offset * offset
+        h[k] = log_weights[k] - 0.5 * square
+        largest = max(largest, h[k])
+    norm = 0.0
+    for k in range(kernels):
+        h[k] = np.exp(h[k] - largest)
+        norm += h[k]
+    for k in range(kernels):
+        h[k] /= norm
+    for i in range(dim):
+        total = 0.0
+        for k in range(kernels):
+            total += h[k] * y[k, i]
+        velocity[i] = total
+    if jacobian.shape[0] != dim:
+        return
+    slopes = np.empty((kernels, dim))
+    mean_slope = np.zeros(dim)
+    for k in range(kernels):
+        for j in range(dim):
+            total = 0.0
+            for i in range(dim):
+                total -= inverse[k, i, j] * z[k, i]
+            slopes[k, j] = total
+            mean_slope[j] += h[k] * total
+    for i in range(dim):
+        for j in range(dim):
+            total = 0.0
+            for k in range(kernels):
+                total += h[k] * (matrices[k, i, j] + y[k, i] * (slopes[k, j] - mean_slope[j]))
+            jacobian[i, j] = total
+
+
+#: f (and ∂f/∂x) at one point, for the integrators: compiled likewise.
+field_point = _compiled(_field_point_loops) or field_point_numpy
 
 
 @dataclass(frozen=True, eq=False)
@@ -631,75 +978,76 @@ class SEDSDynamics:
 
     def __post_init__(self) -> None:
         cholesky = np.linalg.cholesky(self.covariances)
-        object.__setattr__(self, "_inverse", np.linalg.inv(cholesky))
-        object.__setattr__(self, "_log_weights", np.log(self.priors)
-                           - np.sum(np.log(np.diagonal(cholesky, axis1=1, axis2=2)), axis=1))
-        # [L_k⁻¹; A_k] stacked, so one product gives the whitened offsets and every A_k x.
-        kernels, dim = self.means.shape
-        inverse = self._inverse
-        object.__setattr__(self, "_stacked", np.concatenate([inverse.reshape(kernels * dim, dim),
-                                                             self.matrices.reshape(kernels * dim, dim)]).T)
-        object.__setattr__(self, "_offsets", np.einsum("kde,ke->kd", inverse, self.means))
-
-    def _terms(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """At positions (M, D): h (M, K), z_mk = L_k⁻¹(x_m − μ_k) (M, K, D) and A_k x_m
-        (M, K, D), in a few small products (the integrators call this one point at a time)."""
-        count, kernels = positions.shape[0], self.means.shape[0]
-        product = (positions @ self._stacked).reshape(count, 2, kernels, -1)
-        whitened = product[:, 0] - self._offsets
-        log_weights = self._log_weights - 0.5 * (whitened * whitened).sum(axis=-1)
-        weights = np.exp(log_weights - log_weights.max(axis=1, keepdims=True))
-        return weights / weights.sum(axis=1, keepdims=True), whitened, product[:, 1]
+        inverse = np.linalg.inv(cholesky)
+        # The arguments of field_terms / field_point after x: L_k⁻¹, L_k⁻¹ μ_k, A_k, log π_k − log det L_k.
+        object.__setattr__(self, "_arrays", (
+            inverse, np.einsum("kde,ke->kd", inverse, self.means), self.matrices,
+            np.log(self.priors) - np.sum(np.log(np.diagonal(cholesky, axis1=1, axis2=2)), axis=1)))
 
     def responsibilities(self, positions: np.ndarray) -> np.ndarray:
         """h (M, K) at positions (M, D)."""
-        return self._terms(positions)[0]
+        return field_terms(positions, *self._arrays)[0]
 
     def velocities(self, positions: np.ndarray) -> np.ndarray:
         """f at positions (M, D) → (M, D)."""
-        h, _, outputs = self._terms(np.atleast_2d(positions))
+        h, _, outputs = field_terms(np.atleast_2d(positions), *self._arrays)
         return np.matmul(h[:, None, :], outputs)[:, 0]
 
     def _rhs(self, _t: float, x: np.ndarray) -> np.ndarray:
-        h, _, outputs = self._terms(x[None])
-        return h[0] @ outputs[0]
+        velocity = np.empty(x.size)
+        field_point(x, *self._arrays, velocity, _NONE)
+        return velocity
 
     def jacobian(self, _t: float, x: np.ndarray) -> np.ndarray:
         """∂f/∂x (D, D) at one point (module doc)."""
-        h, whitened, outputs = (term[0] for term in self._terms(x[None]))
-        slopes = -np.einsum("kd,kde->ke", whitened, self._inverse)  # ∇ log N_k = −L_k⁻ᵀ z_k
-        gradients = h[:, None] * (slopes - h @ slopes)  # ∇h_k
-        return np.einsum("k,kde->de", h, self.matrices) + outputs.T @ gradients
+        velocity, jacobian = np.empty(x.size), np.empty((x.size, x.size))
+        field_point(x, *self._arrays, velocity, jacobian)
+        return jacobian
 
     def integrate(self, x0: np.ndarray, t: np.ndarray, method: str = "LSODA") -> np.ndarray:
-        """Positions (len(t), D) at times t (t[0] is the time of x0), adaptive steps."""
-        solution = self._solve(np.asarray(x0, float), (float(t[0]), float(t[-1])), method, t_eval=t)
+        """Positions (len(t), D) at times t (t[0] is the time of x0), adaptive steps. LSODA
+        runs in ``odeint`` (ODEPACK's own driver, no Python per step), the others in ``solve_ivp``."""
+        x0 = np.asarray(x0, float)
+        if method == "LSODA":
+            return self._odeint(x0, np.asarray(t, float))
+        solution = self._solve(x0, (float(t[0]), float(t[-1])), method, t_eval=t)
         if solution.y.shape[1] != t.size:
             raise EncoderError(f"integration: {method} failed ({solution.message})")
         return solution.y.T
 
-    def _solve(self, x0: np.ndarray, span: tuple[float, float], method: str, **options: Any) -> Any:
-        """``solve_ivp`` of f from x0 over span, within ``INTEGRATION_MAX_EVALUATIONS``."""
+    def _budgeted(self, x0: np.ndarray, method: str) -> Callable[[float, np.ndarray], np.ndarray]:
+        """f(t, x) that raises :class:`EncoderError` after ``INTEGRATION_MAX_EVALUATIONS`` calls."""
         evaluations = 0
 
         def rhs(t: float, x: np.ndarray) -> np.ndarray:
             nonlocal evaluations
             evaluations += 1
             if evaluations > INTEGRATION_MAX_EVALUATIONS:
-                raise _BudgetExceeded
+                raise EncoderError(
+                    f"integration: {method} gave up after {INTEGRATION_MAX_EVALUATIONS} evaluations of the field "
+                    f"from {float(np.linalg.norm(x0)):.3g} m off the goal (the state slides along a switch of the "
+                    f"gating; starts far outside the demonstrations do that)")
             return self._rhs(t, x)
 
+        return rhs
+
+    def _odeint(self, x0: np.ndarray, t: np.ndarray) -> np.ndarray:
+        rhs = self._budgeted(x0, "LSODA")
+        with warnings.catch_warnings():  # a failure is reported below, as an EncoderError
+            warnings.simplefilter("ignore", integrate.ODEintWarning)
+            positions, info = integrate.odeint(rhs, x0, t, Dfun=self.jacobian, rtol=INTEGRATION_RTOL,
+                                               atol=INTEGRATION_ATOL_M, mxstep=INTEGRATION_MAX_EVALUATIONS,
+                                               full_output=True, tfirst=True)
+        if info["message"] != "Integration successful.":
+            raise EncoderError(f"integration: LSODA failed ({info['message']})")
+        return positions
+
+    def _solve(self, x0: np.ndarray, span: tuple[float, float], method: str, **options: Any) -> Any:
+        """``solve_ivp`` of f from x0 over span, within ``INTEGRATION_MAX_EVALUATIONS``."""
         if method in ("LSODA", "Radau", "BDF"):
             options["jac"] = self.jacobian
-        try:
-            solution = integrate.solve_ivp(rhs, span, x0, method=method, rtol=INTEGRATION_RTOL,
-                                           atol=INTEGRATION_ATOL_M, **options)
-        except _BudgetExceeded:
-            raise EncoderError(
-                f"integration: {method} gave up after {INTEGRATION_MAX_EVALUATIONS} evaluations of the field "
-                f"from {float(np.linalg.norm(x0)):.3g} m off the goal (the state slides along a switch of the "
-                f"gating; starts far outside the demonstrations do that)"
-            ) from None
+        solution = integrate.solve_ivp(self._budgeted(x0, method), span, x0, method=method, rtol=INTEGRATION_RTOL,
+                                       atol=INTEGRATION_ATOL_M, **options)
         if solution.status < 0:
             raise EncoderError(f"integration: {method} failed ({solution.message})")
         return solution
@@ -737,11 +1085,33 @@ def relaxed_time_cap(distance: float, margin: float, radius: float = GOAL_TOLERA
 
 
 # ---------------------------------------------------------------------- data
-def savgol_velocities(demo: Trajectory, window: int, order: int) -> np.ndarray:
-    """Savitzky–Golay derivative (N, D) of one demonstration (window shrunk to fit)."""
-    window = min(window, demo.num_samples if demo.num_samples % 2 else demo.num_samples - 1)
-    return signal.savgol_filter(demo.positions, window, min(order, window - 1), deriv=1,
-                                delta=demo.sample_period, axis=0, mode="interp")
+def savgol_velocities(demos: Sequence[Trajectory], window: int, order: int) -> np.ndarray:
+    """Savitzky–Golay derivatives of the demonstrations, concatenated (Σ N_m, D): for each,
+    what scipy's ``savgol_filter(positions, window, order, deriv=1, mode="interp")`` gives
+    (the window shrunk to fit a short demonstration), computed for all of them at once.
+    Row p of the fit's evaluation matrix (``savgol_coeffs`` at window position p) applied to
+    a window gives the derivative at its p-th sample: the centre row on the window around
+    every interior sample, the first (last) rows on a demonstration's first (last) window."""
+    lengths = np.array([demo.num_samples for demo in demos])
+    positions = np.concatenate([demo.positions for demo in demos])
+    starts = np.cumsum(lengths) - lengths
+    owner = np.repeat(np.arange(len(demos)), lengths)
+    index_in_demo = np.arange(positions.shape[0]) - starts[owner]
+    windows = np.minimum(window, lengths - (lengths % 2 == 0))
+    velocities = np.empty_like(positions)
+    for size in np.unique(windows):  # one group unless a demonstration is shorter than the window
+        half, members = size // 2, np.flatnonzero(windows == size)
+        rows = np.stack([signal.savgol_coeffs(size, min(order, size - 1), deriv=1, pos=p, use="dot")
+                         for p in range(size)])
+        interior = np.flatnonzero((windows[owner] == size) & (index_in_demo >= half)
+                                  & (index_in_demo < lengths[owner] - half))
+        velocities[interior] = np.lib.stride_tricks.sliding_window_view(positions, size, axis=0)[
+            interior - half] @ rows[half]
+        head = starts[members, None] + np.arange(size)
+        tail = head + (lengths[members] - size)[:, None]
+        velocities[head[:, :half]] = np.einsum("pw,mwd->mpd", rows[:half], positions[head])
+        velocities[tail[:, size - half:]] = np.einsum("pw,mwd->mpd", rows[size - half:], positions[tail])
+    return velocities / np.repeat([demo.sample_period for demo in demos], lengths)[:, None]
 
 
 @dataclass(frozen=True)
@@ -920,7 +1290,7 @@ class SEDSEncoder(Encoder):
                 )
         h = self.hyperparameters
         positions = np.concatenate(offsets)
-        velocities = np.concatenate([savgol_velocities(d, h["velocity_window"], h["velocity_order"]) for d in demos])
+        velocities = savgol_velocities(demos, h["velocity_window"], h["velocity_order"])
         phase = np.concatenate([(d.t - d.t[0]) / d.duration for d in demos])
         length = float(np.sqrt(np.mean(np.sum(positions**2, axis=1))))
         x, v = positions / length, velocities / length  # normalized: A_k keeps its units (1/s)
