@@ -258,8 +258,9 @@ def test_task_ids_change_only_where_the_computation_did():
         "tpgmm": "interpolation-tpgmm-K5-p01-1ba32682a78b", "promp": "interpolation-promp-K5-p01-d98a5c77e909",
         "ocp/endpoint": "interpolation-ocp_endpoint-K5-p01-510ac3ce2872",
         "ocp/distance": "interpolation-ocp_distance-K5-p01-058ea6eca90a",
-        # revision 2 (the ids of the revision-1 runs were 2261ec31c912, 8fef1eb72a59, ...)
-        "dmp": "interpolation-dmp-K5-p01-8e57b09b697b", "seds": "interpolation-seds-K5-p01-56dbc6c86ce0",
+        # dmp revision 2, seds revision 3 (revision 1 gave 2261ec31c912, 8fef1eb72a59, ...;
+        # seds revision 2 gave 56dbc6c86ce0)
+        "dmp": "interpolation-dmp-K5-p01-8e57b09b697b", "seds": "interpolation-seds-K5-p01-475985fa614c",
         "dmp/lstsq": "interpolation-dmp_lstsq-K5-p01-b313eee72383",
         "dmp/endpoint": "interpolation-dmp_endpoint-K5-p01-65a73e512151",
         "dmp/distance": "interpolation-dmp_distance-K5-p01-7f8cfb7c6891",

@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from scipy import optimize
+from scipy import optimize, signal
 
 from motion_primitives_ros import Trajectory, make_encoder, model_from_dict
 from motion_primitives_ros.encoders import seds
@@ -24,6 +24,7 @@ from motion_primitives_ros.encoders.seds import (
     paper_parameter_count,
     relaxed_time_cap,
     reproduction_objective,
+    savgol_velocities,
     reproduction_grid,
     stable_factors,
     stable_matrices,
@@ -256,6 +257,23 @@ def test_a_step_to_uninvertible_covariance_factors_is_a_diverged_objective(monke
         for value, gradient in (mse_objective(case, layout, x, v, 0.05),
                                 reproduction_objective(case, layout, data, 0.05)):
             assert value == seds.DIVERGED_OBJECTIVE and gradient.shape == vector.shape and not gradient.any()
+
+
+@pytest.mark.parametrize("window, order", [(9, 3), (7, 2), (5, 4)])
+def test_velocities_of_all_demonstrations_at_once_are_scipys_savgol_filter(window, order):
+    """Every demonstration's derivative as ``savgol_filter(mode="interp")`` gives it, the
+    window shrunk for short ones (4–10 samples here), at each one's own sample period."""
+    rng = np.random.default_rng(window)
+    short = [Trajectory(np.arange(n) * 0.02, rng.standard_normal((n, 3))) for n in range(4, 11)]
+    demos = [*human_like_set(3, seed=2), *short, *human_like_set(2, seed=5)]
+    expected = []
+    for demo in demos:
+        size = min(window, demo.num_samples - (demo.num_samples % 2 == 0))
+        expected.append(signal.savgol_filter(demo.positions, size, min(order, size - 1), deriv=1,
+                                             delta=demo.sample_period, axis=0, mode="interp"))
+    expected = np.concatenate(expected)
+    np.testing.assert_allclose(savgol_velocities(demos, window, order), expected, rtol=0,
+                               atol=1e-11 * np.abs(expected).max())
 
 
 def test_dynamics_step_beats_every_other_stable_choice_for_its_gating():

@@ -49,7 +49,7 @@ Fitting (deterministic given ``seed``):
    of the first demonstration (the one the test reproduces) from its start, as half the
    mean squared error in units of the test's 2 cm (:func:`reproduction_objective`:
    explicit Euler on the grid of :func:`reproduction_grid`, gradient by the discrete
-   adjoint; both sweeps compiled by numba when it is installed), stopped as soon as the
+   adjoint), stopped as soon as the
    test passes (checked every ``REPRODUCTION_CHECK`` iterations); J keeps fitting every
    demonstration. The MSE optimum misses where a small velocity error adds up along the
    path: with few components it leaves the start several times faster than the human and
@@ -64,7 +64,8 @@ Fitting (deterministic given ``seed``):
    attempts). A model that never passes is returned with ``fit_report.success`` false
    (the closest attempt by the test's error).
 
-Generation integrates adaptively (scipy ``solve_ivp``, LSODA by default with the analytic
+Generation integrates adaptively (LSODA by default, in scipy's ``odeint``; the other
+``integrator`` choices and the relaxed-time run's goal event in ``solve_ivp``; with the analytic
 Jacobian ∂f/∂x = Σ_k h_k A_k + Σ_k (A_k x) ∇h_kᵀ, ∇h_k = h_k (q_k − Σ_j h_j q_j),
 q_k = −Σ_k⁻¹ (x − μ_k)), so stiff fitted models cannot blow up the way a fixed 10 ms step
 does. ``timing`` says how ``generate(start, goal, duration)`` fits the autonomous system to
@@ -89,6 +90,12 @@ test of step 4 and the goal ball of ``seds*`` / ``"retimed"``) default to ``"aut
 :data:`RELATIVE_REPRODUCTION_TOLERANCE` · E and :data:`RELATIVE_GOAL_TOLERANCE` · E with E the
 demonstrations' extent (:func:`.base.movement_extent`); ``"paper"`` gives the paper's
 absolute 2 cm and 5 mm (the evaluator's), a number is taken in data units.
+
+Computation. Each inner kernel (J's gradient sums over the samples, the parameter
+unpacking and gradient packing, the reproduction objective's Euler and adjoint sweeps, the
+dynamics step's objective, f and ∂f/∂x at one point for the integrators) exists as numpy
+code and as scalar loops that numba compiles when it is installed (the ``fast`` extra);
+the two compute the same values to rounding, and without numba the numpy code runs.
 
 Parameter counts. ``num_parameters`` is the paper's: K (1 + ⅔ n (n + 1)) with n = 2D the
 dimension of the state (x, ẋ), i.e. 29K for D = 3 (5K for D = 1, 105K for D = 6, 141K
@@ -1222,7 +1229,8 @@ class SEDSEncoder(Encoder):
                                             minimum=0.0, maximum=1.0),
         "velocity_window": Hyperparameter(9, "Savitzky–Golay window (samples, odd)", minimum=3, maximum=101),
         "velocity_order": Hyperparameter(3, "Savitzky–Golay polynomial order", minimum=1, maximum=6),
-        "integrator": Hyperparameter("LSODA", "scipy solve_ivp method", choices=INTEGRATORS),
+        "integrator": Hyperparameter("LSODA", "adaptive integrator (LSODA: scipy odeint, others: solve_ivp)",
+                                     choices=INTEGRATORS),
         "reproduction_tolerance": Hyperparameter(
             AUTO, "success test: the first demonstration reproduced within this everywhere: 'auto' 0.1·E "
             "(E the demonstrations' extent), 'paper' 0.02 m, or a number (data units)", minimum=1e-12,

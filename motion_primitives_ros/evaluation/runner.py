@@ -37,9 +37,10 @@ from . import protocol
 
 
 #: Encoders whose computation changed under the same hyperparameters (DMP's δ rule and
-#: goal-only least squares; SEDS's restart patience and failure handling): their revision
-#: enters the task id, so a task folder written by the older code is not reused.
-ALGORITHM_REVISIONS: dict[str, int] = {"dmp": 2, "seds": 2}
+#: goal-only least squares; SEDS's restart patience and failure handling, then its compiled
+#: objectives and odeint's LSODA, equal to rounding, which can still flip a borderline fit):
+#: their revision enters the task id, so a task folder written by the older code is not reused.
+ALGORITHM_REVISIONS: dict[str, int] = {"dmp": 2, "seds": 3}
 
 #: The paper's configuration of every encoder (appendix, hyperparameters): every
 #: hyperparameter, with the raw outputs the paper compares. The library's own defaults
