@@ -409,6 +409,37 @@ def field_sums_numpy(positions: np.ndarray, velocities: np.ndarray, cotangents: 
     return value
 
 
+def _field_at_loops(x, inverse, offsets, matrices, log_weights, z, y, h, velocity):  # pragma: no cover
+    """f(x) at one point x (D,) into ``velocity``, with z_k = L_k⁻¹ x − ``offsets``_k, y_k = A_k x
+    and h_k into z (K, D), y (K, D) and h (K,): the scalar loops every compiled kernel of f shares."""
+    kernels, dim = offsets.shape
+    largest = -np.inf
+    for k in range(kernels):
+        square = 0.0
+        for i in range(dim):
+            offset = -offsets[k, i]
+            product = 0.0
+            for j in range(dim):
+                offset += inverse[k, i, j] * x[j]
+                product += matrices[k, i, j] * x[j]
+            z[k, i] = offset
+            y[k, i] = product
+            square += offset * offset
+        h[k] = log_weights[k] - 0.5 * square
+        largest = max(largest, h[k])
+    norm = 0.0
+    for k in range(kernels):
+        h[k] = np.exp(h[k] - largest)
+        norm += h[k]
+    for k in range(kernels):
+        h[k] /= norm
+    for i in range(dim):
+        total = 0.0
+        for k in range(kernels):
+            total += h[k] * y[k, i]
+        velocity[i] = total
+
+
 def _field_sums_loops(positions, velocities, cotangents, scale, log_weights, means, inverse, matrices,
                       sum_matrices, sum_logits, sum_offsets, sum_spread):  # pragma: no cover
     """:func:`field_sums_numpy` as one sweep of scalar loops over the samples (for numba: no
@@ -416,6 +447,11 @@ def _field_sums_loops(positions, velocities, cotangents, scale, log_weights, mea
     count, dim = positions.shape
     kernels = means.shape[0]
     residual = velocities.shape[0] == count
+    offsets = np.zeros((kernels, dim))  # L_k⁻¹ μ_k
+    for k in range(kernels):
+        for i in range(dim):
+            for j in range(dim):
+                offsets[k, i] += inverse[k, i, j] * means[k, j]
     z = np.empty((kernels, dim))
     y = np.empty((kernels, dim))
     h = np.empty(kernels)
@@ -423,31 +459,7 @@ def _field_sums_loops(positions, velocities, cotangents, scale, log_weights, mea
     c = np.empty(dim)
     value = 0.0
     for n in range(count):
-        largest = -np.inf
-        for k in range(kernels):
-            square = 0.0
-            for i in range(dim):
-                offset = 0.0
-                product = 0.0
-                for j in range(dim):
-                    offset += inverse[k, i, j] * (positions[n, j] - means[k, j])
-                    product += matrices[k, i, j] * positions[n, j]
-                z[k, i] = offset
-                y[k, i] = product
-                square += offset * offset
-            h[k] = log_weights[k] - 0.5 * square
-            largest = max(largest, h[k])
-        norm = 0.0
-        for k in range(kernels):
-            h[k] = np.exp(h[k] - largest)
-            norm += h[k]
-        for k in range(kernels):
-            h[k] /= norm
-        for i in range(dim):
-            total = 0.0
-            for k in range(kernels):
-                total += h[k] * y[k, i]
-            f[i] = total
+        _field_at(positions[n], inverse, offsets, matrices, log_weights, z, y, h, f)
         for i in range(dim):
             if residual:
                 difference = f[i] - velocities[n, i]
@@ -721,6 +733,8 @@ def _compiled(function: Callable[..., None]) -> Callable[..., None] | None:
     return numba.njit(cache=True, nogil=True)(function)
 
 
+#: f at one point, called by the compiled kernels of f below (so compiled first).
+_field_at = _compiled(_field_at_loops) or _field_at_loops
 #: The Euler steps and the adjoint sweep of the reproduction objective: compiled when numba
 #: is installed (the ``fast`` extra), else the numpy versions; both compute the same values.
 euler_forward = _compiled(_euler_forward_loops) or euler_forward_numpy
@@ -926,31 +940,7 @@ def _field_point_loops(x, inverse, offsets, matrices, log_weights, velocity, jac
     z = np.empty((kernels, dim))
     y = np.empty((kernels, dim))
     h = np.empty(kernels)
-    largest = -np.inf
-    for k in range(kernels):
-        square = 0.0
-        for i in range(dim):
-            offset = -offsets[k, i]
-            product = 0.0
-            for j in range(dim):
-                offset += inverse[k, i, j] * x[j]
-                product += matrices[k, i, j] * x[j]
-            z[k, i] = offset
-            y[k, i] = product
-            square += offset * offset
-        h[k] = log_weights[k] - 0.5 * square
-        largest = max(largest, h[k])
-    norm = 0.0
-    for k in range(kernels):
-        h[k] = np.exp(h[k] - largest)
-        norm += h[k]
-    for k in range(kernels):
-        h[k] /= norm
-    for i in range(dim):
-        total = 0.0
-        for k in range(kernels):
-            total += h[k] * y[k, i]
-        velocity[i] = total
+    _field_at(x, inverse, offsets, matrices, log_weights, z, y, h, velocity)
     if jacobian.shape[0] != dim:
         return
     slopes = np.empty((kernels, dim))
