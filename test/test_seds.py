@@ -458,6 +458,25 @@ def test_relaxed_cap_covers_the_margin_bound():
     assert t[-1] == pytest.approx(np.log(0.3 / GOAL_TOLERANCE_M) / margin, abs=0.011)
 
 
+def test_integration_until_the_goal_ball_stops_at_the_first_sample_inside(monkeypatch):
+    """x(t) = x0 e^(−t) for A = −I: the first 10 ms sample within 5 mm of the origin ends the
+    run, whatever the chunking; a cap before it gives the samples to the cap, not reached."""
+    decay = SEDSDynamics(np.ones(1), np.zeros((1, 2)), np.eye(2)[None], -np.eye(2)[None])
+    x0 = np.array([0.3, -0.4])  # 0.5 m: inside after ln(100) = 4.605 s, i.e. at sample 461
+    first = int(np.ceil(np.log(0.5 / GOAL_TOLERANCE_M) / 0.01))
+    runs = []
+    for chunk in (200, 7, 461):
+        monkeypatch.setattr(seds, "UNTIL_CHUNK", chunk)
+        t, positions, reached = decay.integrate_until(x0, GOAL_TOLERANCE_M, 10.0, 0.01)
+        assert reached and len(t) == first + 1 and t[-1] == pytest.approx(first * 0.01)
+        np.testing.assert_allclose(positions, x0 * np.exp(-t)[:, None], rtol=0, atol=5e-5)  # 1e-4 of 0.5 m (rtol 1e-5 per step)
+        assert np.linalg.norm(positions[-1]) <= GOAL_TOLERANCE_M < np.linalg.norm(positions[-2])
+        runs.append(positions)
+    np.testing.assert_allclose(runs[1], runs[0], atol=5e-5)
+    t, positions, reached = decay.integrate_until(x0, GOAL_TOLERANCE_M, 1.005, 0.01)
+    assert not reached and len(t) == 102 and t[-1] >= 1.005 and np.linalg.norm(positions[-1]) > GOAL_TOLERANCE_M
+
+
 def test_adaptive_integration_handles_a_stiff_model():
     stiff = SEDSDynamics(np.ones(1), np.zeros((1, 2)), np.eye(2)[None], np.array([[[-500.0, 0.0], [0.0, -2.0]]]))
     t = np.arange(0, 101) * 0.01

@@ -184,6 +184,8 @@ def reproduction_grid(sample_period: float, duration: float) -> tuple[int, int]:
     return max(1, int(np.floor(limit / sample_period * (1.0 + 1e-2)))), 1
 
 
+#: Samples per integration of :meth:`SEDSDynamics.integrate_until` (most runs arrive in one).
+UNTIL_CHUNK = 200
 #: The reproduction stage checks the paper's test every this many L-BFGS-B iterations.
 REPRODUCTION_CHECK = 10
 INTEGRATORS = ("LSODA", "Radau", "BDF", "RK45", "DOP853")
@@ -1001,14 +1003,26 @@ class SEDSDynamics:
         field_point(x, *self._arrays, velocity, jacobian)
         return jacobian
 
-    def integrate(self, x0: np.ndarray, t: np.ndarray, method: str = "LSODA") -> np.ndarray:
+    def integrate(self, x0: np.ndarray, t: np.ndarray, method: str = "LSODA",
+                  rhs: Callable[[float, np.ndarray], np.ndarray] | None = None) -> np.ndarray:
         """Positions (len(t), D) at times t (t[0] is the time of x0), adaptive steps. LSODA
-        runs in ``odeint`` (ODEPACK's own driver, no Python per step), the others in ``solve_ivp``."""
-        x0 = np.asarray(x0, float)
+        runs in ``odeint`` (ODEPACK's own driver, no Python per step), the others in
+        ``solve_ivp``; ``rhs`` is a :meth:`_budgeted` field to share its budget."""
+        x0, t = np.asarray(x0, float), np.asarray(t, float)
+        rhs = rhs or self._budgeted(x0, method)
         if method == "LSODA":
-            return self._odeint(x0, np.asarray(t, float))
-        solution = self._solve(x0, (float(t[0]), float(t[-1])), method, t_eval=t)
-        if solution.y.shape[1] != t.size:
+            with warnings.catch_warnings():  # a failure is reported below, as an EncoderError
+                warnings.simplefilter("ignore", integrate.ODEintWarning)
+                positions, info = integrate.odeint(rhs, x0, t, Dfun=self.jacobian, rtol=INTEGRATION_RTOL,
+                                                   atol=INTEGRATION_ATOL_M, mxstep=INTEGRATION_MAX_EVALUATIONS,
+                                                   full_output=True, tfirst=True)
+            if info["message"] != "Integration successful.":
+                raise EncoderError(f"integration: LSODA failed ({info['message']})")
+            return positions
+        options = {"jac": self.jacobian} if method in ("Radau", "BDF") else {}
+        solution = integrate.solve_ivp(rhs, (float(t[0]), float(t[-1])), x0, method=method, t_eval=t,
+                                       rtol=INTEGRATION_RTOL, atol=INTEGRATION_ATOL_M, **options)
+        if solution.status < 0 or solution.y.shape[1] != t.size:
             raise EncoderError(f"integration: {method} failed ({solution.message})")
         return solution.y.T
 
@@ -1028,51 +1042,29 @@ class SEDSDynamics:
 
         return rhs
 
-    def _odeint(self, x0: np.ndarray, t: np.ndarray) -> np.ndarray:
-        rhs = self._budgeted(x0, "LSODA")
-        with warnings.catch_warnings():  # a failure is reported below, as an EncoderError
-            warnings.simplefilter("ignore", integrate.ODEintWarning)
-            positions, info = integrate.odeint(rhs, x0, t, Dfun=self.jacobian, rtol=INTEGRATION_RTOL,
-                                               atol=INTEGRATION_ATOL_M, mxstep=INTEGRATION_MAX_EVALUATIONS,
-                                               full_output=True, tfirst=True)
-        if info["message"] != "Integration successful.":
-            raise EncoderError(f"integration: LSODA failed ({info['message']})")
-        return positions
-
-    def _solve(self, x0: np.ndarray, span: tuple[float, float], method: str, **options: Any) -> Any:
-        """``solve_ivp`` of f from x0 over span, within ``INTEGRATION_MAX_EVALUATIONS``."""
-        if method in ("LSODA", "Radau", "BDF"):
-            options["jac"] = self.jacobian
-        solution = integrate.solve_ivp(self._budgeted(x0, method), span, x0, method=method, rtol=INTEGRATION_RTOL,
-                                       atol=INTEGRATION_ATOL_M, **options)
-        if solution.status < 0:
-            raise EncoderError(f"integration: {method} failed ({solution.message})")
-        return solution
-
     def integrate_until(self, x0: np.ndarray, radius: float, cap: float, period: float,
                         method: str = "LSODA") -> tuple[np.ndarray, np.ndarray, bool]:
         """Samples every ``period`` from x0 until the first one within ``radius`` of the
-        origin, or to ``cap`` seconds: (t (M,), positions (M, D), reached)."""
+        origin, or to ``cap`` seconds: (t (M,), positions (M, D), reached). |x| decreases
+        along every solution (module doc), so the first sample inside follows the crossing.
+        Integrated in chunks of ``UNTIL_CHUNK`` samples, which share one evaluation budget."""
         x0 = np.asarray(x0, dtype=np.float64)
         if np.linalg.norm(x0) <= radius:
             return np.array([0.0, period]), self.integrate(x0, np.array([0.0, period]), method), True
-
-        def inside(_t: float, x: np.ndarray) -> float:
-            return float(x @ x - radius**2)
-
-        inside.terminal, inside.direction = True, -1.0
-        solution = self._solve(x0, (0.0, cap), method, events=inside, dense_output=True)
-        reached = solution.status == 1
-        end = float(solution.t_events[0][0]) if reached else cap
-        count = int(np.ceil(end / period - 1e-9)) + 1
-        t = np.arange(count) * period
-        within = t <= solution.t[-1]
-        positions = np.empty((count, x0.size))
-        positions[within] = solution.sol(t[within]).T
-        if not np.all(within):  # the last sample lies just past the event: integrate on
-            positions[~within] = self.integrate(solution.y[:, -1], np.concatenate(
-                [[solution.t[-1]], t[~within]]), method)[1:]
-        return t, positions, reached
+        count = int(np.ceil(cap / period - 1e-9)) + 1  # samples to the cap (the last at or past it)
+        rhs = self._budgeted(x0, method)
+        chunks, done, state = [x0[None]], 1, x0
+        while done < count:
+            size = min(UNTIL_CHUNK, count - done)
+            chunk = self.integrate(state, period * np.arange(done - 1, done + size), method, rhs)[1:]
+            inside = np.flatnonzero(np.einsum("nd,nd->n", chunk, chunk) <= radius**2)
+            if inside.size:
+                chunks.append(chunk[: inside[0] + 1])
+                positions = np.concatenate(chunks)
+                return period * np.arange(len(positions)), positions, True
+            chunks.append(chunk)
+            done, state = done + size, chunk[-1]
+        return period * np.arange(count), np.concatenate(chunks), False
 
 
 def relaxed_time_cap(distance: float, margin: float, radius: float = GOAL_TOLERANCE_M) -> float:
