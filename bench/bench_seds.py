@@ -5,6 +5,9 @@ movements in one run, with the evaluator's pinned configuration (``PAPER_HYPERPA
 
     .venv/bin/python bench/bench_seds.py [--movements 40] [--kernels 3-7] [--p01 10] [--before REVISION]
 
+(``--before 8289b95``: the SEDS with the patience rule and the compiled reproduction
+objective only, before the other kernels were compiled and LSODA moved to odeint.)
+
 1. ``human_like_set`` movements, per K: success, attempts, CPU seconds before and after, ratio.
 2. ``--p01 S``: synthetic participant p01's SEDS tasks (reconstruction, interpolation,
    extrapolation, many; K = 3…7), every S-th case of each (S = 1: all of them), CPU time per
@@ -50,7 +53,8 @@ def load_before(revision: str):
     module = importlib.util.module_from_spec(spec)
     module.__package__ = "motion_primitives_ros.encoders"
     sys.modules[name] = module
-    exec(compile(source, f"{revision}:seds.py", "exec"), module.__dict__)
+    # numba caches compilations beside a source file, which this module has none of.
+    exec(compile(source.replace("cache=True", "cache=False"), f"{revision}:seds.py", "exec"), module.__dict__)
     return module
 
 
@@ -143,7 +147,8 @@ def main() -> None:
 
     threadpool_limits(1, user_api="blas")
     before = load_before(args.before)
-    after_module.SEDSEncoder(3).fit(human_like_set(1, seed=99))  # compiles (or loads) the numba kernels, untimed
+    for module in (before, after_module):  # compiles (or loads) the numba kernels, untimed
+        module.SEDSEncoder(3).fit(human_like_set(1, seed=99))
     print(f"before: {args.before}:seds.py; after: this checkout (numba: "
           f"{after_module.euler_forward is not after_module.euler_forward_numpy}); load average "
           f"{' '.join(f'{x:.1f}' for x in os.getloadavg())}")
