@@ -111,7 +111,7 @@ from __future__ import annotations
 import threading
 import warnings
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cache, cached_property
 from typing import Any, Callable, ClassVar, Mapping, NamedTuple, Sequence
 
 import numpy as np
@@ -274,6 +274,12 @@ class ParameterLayout:
         return list(zip(low.ravel().tolist(), high.ravel().tolist()))
 
 
+@cache
+def layout_of(num_kernels: int, dim: int) -> ParameterLayout:
+    """The (immutable) layout for K and D, made once: its index arrays are computed once."""
+    return ParameterLayout(num_kernels, dim)
+
+
 def stable_matrices(lower: np.ndarray, skew: np.ndarray, margin: float) -> np.ndarray:
     """A_k = −(B_k B_kᵀ + εI) + (S_k − S_kᵀ); A_k + A_kᵀ ≼ −2εI for any B, S."""
     dim = lower.shape[-1]
@@ -327,7 +333,7 @@ def unpack_numpy(vector: np.ndarray, margin: float, means: np.ndarray, cholesky:
     with A_k by :func:`stable_matrices` and L_k⁻¹ by ``np.linalg.inv`` (which raises
     ``LinAlgError`` where L_k cannot be inverted)."""
     kernels, dim = means.shape
-    logits, means[:], cholesky[:], lower[:], skew = ParameterLayout(kernels, dim).unpack(vector)
+    logits, means[:], cholesky[:], lower[:], skew = layout_of(kernels, dim).unpack(vector)
     matrices[:] = stable_matrices(lower, skew, margin)
     inverse[:] = np.linalg.inv(cholesky)
     log_weights[:] = logits - np.sum(np.log(np.diagonal(cholesky, axis1=1, axis2=2)), axis=1)
@@ -498,7 +504,7 @@ def pack_gradient_numpy(cholesky: np.ndarray, lower: np.ndarray, inverse: np.nda
     grad_cholesky[:, diagonal, diagonal] *= cholesky[:, diagonal, diagonal]
     grad_lower = -(sum_matrices + np.swapaxes(sum_matrices, 1, 2)) @ lower
     grad_skew = sum_matrices - np.swapaxes(sum_matrices, 1, 2)
-    gradient[:] = ParameterLayout(kernels, dim).pack_gradient(sum_logits, grad_means, grad_cholesky, grad_lower,
+    gradient[:] = layout_of(kernels, dim).pack_gradient(sum_logits, grad_means, grad_cholesky, grad_lower,
                                                               grad_skew)
 
 
@@ -802,7 +808,7 @@ def reproduction_objective(vector: np.ndarray, layout: ParameterLayout, data: Re
 def _dynamics_factors(vector: np.ndarray, kernels: int, dim: int) -> tuple[np.ndarray, np.ndarray]:
     """(B, S) (K, D, D) of the dynamics step's vector: per component B_k's lower part, then
     S_k's strict lower part."""
-    layout = ParameterLayout(kernels, dim)
+    layout = layout_of(kernels, dim)
     (li, lj), (si, sj) = layout.lower, layout.strict
     rows = vector.reshape(kernels, -1)
     lower, skew = np.zeros((kernels, dim, dim)), np.zeros((kernels, dim, dim))
@@ -817,7 +823,7 @@ def dynamics_objective_numpy(vector: np.ndarray, gram: np.ndarray, cross: np.nda
     its gradient into ``gradient``."""
     dim = cross.shape[1]
     kernels = cross.shape[0] // dim
-    layout = ParameterLayout(kernels, dim)
+    layout = layout_of(kernels, dim)
     (li, lj), (si, sj) = layout.lower, layout.strict
     lower, skew = _dynamics_factors(vector, kernels, dim)
     weights = np.swapaxes(stable_matrices(lower, skew, margin), 1, 2).reshape(kernels * dim, dim)
@@ -917,10 +923,12 @@ def fit_dynamics(h: np.ndarray, positions: np.ndarray, velocities: np.ndarray, m
 def field_terms(positions: np.ndarray, inverse: np.ndarray, offsets: np.ndarray, matrices: np.ndarray,
                 log_weights: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """At positions (M, D): h (M, K), z_mk = L_k⁻¹ x_m − ``offsets``_k (M, K, D) and A_k x_m (M, K, D)."""
-    whitened = np.einsum("kde,me->mkd", inverse, positions) - offsets
+    count, (kernels, dim) = positions.shape[0], offsets.shape
+    whitened = (positions @ inverse.reshape(kernels * dim, dim).T).reshape(count, kernels, dim) - offsets
     log_h = log_weights - 0.5 * np.sum(whitened * whitened, axis=-1)
     h = np.exp(log_h - log_h.max(axis=1, keepdims=True))
-    return h / h.sum(axis=1, keepdims=True), whitened, np.einsum("kde,me->mkd", matrices, positions)
+    outputs = (positions @ matrices.reshape(kernels * dim, dim).T).reshape(count, kernels, dim)
+    return h / h.sum(axis=1, keepdims=True), whitened, outputs
 
 
 def field_point_numpy(x: np.ndarray, inverse: np.ndarray, offsets: np.ndarray, matrices: np.ndarray,
