@@ -557,12 +557,14 @@ def test_concurrent_seds_fits_restore_the_blas_thread_count(monkeypatch):
     # and with the real controller, concurrent fits leave the count this thread sees unchanged
     monkeypatch.undo()
     before = [entry["num_threads"] for entry in threadpool_info() if entry["user_api"] == "blas"]
-    workers = [threading.Thread(target=lambda: make_encoder("seds", 2, max_restarts=0).fit(
-        [d.trajectory for d in labeled("s", count=1)])) for _ in range(2)]
+    demos = [d.trajectory for d in labeled("s", count=1)]
+    make_encoder("seds", 2, max_restarts=0).fit(demos)  # a fresh install compiles SEDS's numba kernels here
+    workers = [threading.Thread(target=lambda: make_encoder("seds", 2, max_restarts=0).fit(demos)) for _ in range(2)]
     for worker in workers:
         worker.start()
     for worker in workers:
-        worker.join(60)
+        worker.join(600)
+    assert not any(worker.is_alive() for worker in workers), "the two SEDS fits did not finish in 600 s"
     assert [entry["num_threads"] for entry in threadpool_info() if entry["user_api"] == "blas"] == before
 
 
