@@ -839,7 +839,6 @@ def _dynamics_objective_loops(vector, gram, cross, margin, gradient):  # pragma:
     """:func:`dynamics_objective_numpy` as scalar loops (for numba)."""
     size, dim = cross.shape
     kernels = size // dim
-    count = dim * (dim + 1) // 2
     row = vector.size // kernels
     lower = np.zeros((kernels, dim, dim))
     skew = np.zeros((kernels, dim, dim))
