@@ -904,7 +904,7 @@ def fit_dynamics(h: np.ndarray, positions: np.ndarray, velocities: np.ndarray, m
     gram, cross = scale * design.T @ design, scale * design.T @ velocities
     ridge = 1e-9 * np.trace(gram) / gram.shape[0] + 1e-300
     unconstrained = np.linalg.solve(gram + ridge * np.eye(gram.shape[0]), cross)
-    layout = ParameterLayout(kernels, dim)
+    layout = layout_of(kernels, dim)
     (li, lj), (si, sj) = layout.lower, layout.strict
 
     def objective(vector: np.ndarray) -> tuple[float, np.ndarray]:
@@ -1310,7 +1310,7 @@ class SEDSEncoder(Encoder):
         h = self.hyperparameters
         reproduction_tolerance, goal_tolerance = tolerances
         kernels, dim = self.num_kernels, x.shape[1]
-        layout = ParameterLayout(kernels, dim)
+        layout = layout_of(kernels, dim)
         rng = np.random.default_rng(h["seed"])
         best: tuple[float, SEDSDynamics, FitReport] | None = None
         stale = 0  # attempts in a row that did not improve on the closest one
